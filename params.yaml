@@ -1,0 +1,60 @@
+# The real experiment. Every key is documented in src/ktrl/config.py, next to its bounds.
+seed: 0
+device: auto            # auto | cpu | cuda
+
+# Loss weights of the correspondence learner (stage learn_correspondence). Top-level so that
+# `dvc exp run -S lambda_q=1` works literally. Experiment 2 of the paper: lambda_m = 10.
+lambda_cyc: 0.0
+lambda_q: 0.0
+lambda_m: 10.0
+
+env:
+  game: pong            # any ALE ROM id shipped with ale-py, snake_case
+  frame_skip: 4
+  noop_max: 30
+  repeat_action_probability: 0.0
+  num_threads: 2
+
+source:
+  algo: pqn             # pqn (fast, default) | dqn (the paper's Algorithm 1)
+  total_steps: 2000000
+  width: 1.0            # 1.0 is the paper's Nature CNN
+  layer_norm: true
+  bf16: true
+  eval_games: 20
+  eval_epsilon: 0.01
+  eval_envs: 10
+  curve_every: 20000
+  checkpoint_seconds: 60
+  pqn:
+    num_envs: 64
+    rollout_steps: 16
+    epochs: 2
+    minibatches: 4
+    lr: 0.00025
+    gamma: 0.99
+    td_lambda: 0.65
+    eps_start: 1.0
+    eps_end: 0.01
+    eps_decay_fraction: 0.1
+    max_grad_norm: 10.0
+  dqn:
+    replay_size: 100000
+    batch_size: 32
+    learning_starts: 10000
+    train_every: 4
+    target_sync: 1000
+    lr: 0.0001
+    gamma: 0.99
+    eps_start: 1.0
+    eps_end: 0.01
+    eps_decay_steps: 250000
+
+memory:
+  transitions: 10000
+  num_envs: 8
+  chunk_transitions: 2500
+  source_epsilon: 0.05
+
+target:
+  transform: rot90      # identity | rot90 | rot180 | rot270 | hflip | vflip

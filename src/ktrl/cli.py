@@ -1,0 +1,30 @@
+"""What every stage does around its one call into src/: arguments, errors, threads."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+
+import torch
+
+from ktrl.errors import KtError
+
+
+def stage_parser(description: str) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--params", default="params.yaml", help="the params file")
+    return parser
+
+
+def run_stage(main: Callable[[list[str] | None], None], argv: list[str] | None = None) -> None:
+    """Run a stage's main; a KtError becomes one line on stderr and exit status 2."""
+    torch.set_num_threads(max(1, torch.get_num_threads()))
+    try:
+        main(argv)
+    except KtError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        print("interrupted: the checkpoint kept so far resumes the next run", file=sys.stderr)
+        sys.exit(130)

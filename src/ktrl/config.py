@@ -1,0 +1,222 @@
+"""Typed, frozen configs read from params.yaml.
+
+Every section of params.yaml maps to one frozen dataclass below. `parse` refuses unknown keys,
+missing keys, wrong types and out-of-range values, and names the offending key in its message
+(``params.yaml: source.pqn.lr: must be > 0, got -1.0``). A field's bounds and choices live in
+its metadata, next to the one-line description that serves as its documentation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from pathlib import Path
+from typing import Any, Literal, TypeVar
+
+import yaml
+
+from ktrl.errors import KtError
+
+T = TypeVar("T")
+
+TRANSFORMS = ("identity", "rot90", "rot180", "rot270", "hflip", "vflip")
+
+
+class ConfigError(KtError):
+    """A params file that does not match its typed config."""
+
+
+def field(doc: str, *, gt: float | None = None, ge: float | None = None, le: float | None = None,
+          lt: float | None = None, default: Any = dataclasses.MISSING) -> Any:
+    """A dataclass field with a description and optional numeric bounds."""
+    meta = {"doc": doc, "gt": gt, "ge": ge, "le": le, "lt": lt}
+    return dataclasses.field(metadata=meta, default=default)
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    """The ALE game and its preprocessing, shared by every stage that plays it."""
+
+    game: str = field("ALE ROM id in snake_case, e.g. pong, breakout, ms_pacman")
+    frame_skip: int = field("agent steps repeat the action this many frames (max over last two)", ge=1)
+    noop_max: int = field("at most this many no-op actions at the start of each game", ge=0)
+    repeat_action_probability: float = field("sticky-action probability (0: deterministic ALE)",
+                                             ge=0.0, le=1.0)
+    num_threads: int = field("threads that step the vectorised emulators", ge=1)
+
+
+@dataclasses.dataclass(frozen=True)
+class PQNConfig:
+    """Parallel Q-learning with lambda-returns and no replay memory (Gallici et al. 2024)."""
+
+    num_envs: int = field("environments stepped in parallel", ge=1)
+    rollout_steps: int = field("steps per environment between updates", ge=1)
+    epochs: int = field("passes over each rollout", ge=1)
+    minibatches: int = field("minibatches each rollout is split into", ge=1)
+    lr: float = field("Adam learning rate, linearly decayed to 0 over total_steps", gt=0.0)
+    gamma: float = field("discount factor", gt=0.0, le=1.0)
+    td_lambda: float = field("lambda of the Q(lambda) returns", ge=0.0, le=1.0)
+    eps_start: float = field("exploration epsilon at step 0", ge=0.0, le=1.0)
+    eps_end: float = field("exploration epsilon after eps_decay_fraction of training", ge=0.0, le=1.0)
+    eps_decay_fraction: float = field("fraction of total_steps over which epsilon decays",
+                                      gt=0.0, le=1.0)
+    max_grad_norm: float = field("gradient norm clip", gt=0.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class DQNConfig:
+    """The paper's Algorithm 1: DQN with a replay memory and a target network."""
+
+    replay_size: int = field("transitions kept in the replay memory (n_M)", ge=1)
+    batch_size: int = field("minibatch size (n_B)", ge=1)
+    learning_starts: int = field("steps of experience before the first update", ge=1)
+    train_every: int = field("agent steps per gradient update", ge=1)
+    target_sync: int = field("updates between target-network synchronisations (n_U)", ge=1)
+    lr: float = field("RMSprop learning rate", gt=0.0)
+    gamma: float = field("discount factor", gt=0.0, le=1.0)
+    eps_start: float = field("exploration epsilon at step 0", ge=0.0, le=1.0)
+    eps_end: float = field("exploration epsilon after eps_decay_steps", ge=0.0, le=1.0)
+    eps_decay_steps: int = field("agent steps over which epsilon decays linearly", ge=1)
+
+
+@dataclasses.dataclass(frozen=True)
+class SourceConfig:
+    """Stage train_source: learn Q_S on the source task."""
+
+    algo: Literal["pqn", "dqn"] = field("learning algorithm")
+    total_steps: int = field("agent steps of experience (all environments together)", ge=1)
+    width: float = field("channel multiplier of the Nature CNN (1.0: the paper's network)", gt=0.0)
+    layer_norm: bool = field("LayerNorm after every hidden layer (PQN needs it: no target net)")
+    bf16: bool = field("bfloat16 autocast for the network on the CPU (AMX)")
+    eval_games: int = field("greedy games played to measure the final agent", ge=20)
+    eval_epsilon: float = field("epsilon of the evaluation games", ge=0.0, le=0.01)
+    eval_envs: int = field("environments that play the evaluation games in parallel", ge=1)
+    curve_every: int = field("agent steps between learning-curve points", ge=1)
+    checkpoint_seconds: float = field("wall seconds between checkpoints", gt=0.0)
+    pqn: PQNConfig = field("settings used when algo is pqn")
+    dqn: DQNConfig = field("settings used when algo is dqn")
+
+
+@dataclasses.dataclass(frozen=True)
+class MemoryConfig:
+    """Stages collect_source_memory and collect_target_memory: the experience memories."""
+
+    transitions: int = field("transitions written to each memory", ge=1)
+    num_envs: int = field("environments that collect in parallel", ge=1)
+    chunk_transitions: int = field("transitions per zarr chunk (few, large chunks)", ge=1)
+    source_epsilon: float = field("exploration epsilon of the trained policy on the source task",
+                                  ge=0.0, le=1.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class TargetConfig:
+    """The target task: the source game seen through a transform of every frame."""
+
+    transform: Literal["identity", "rot90", "rot180", "rot270", "hflip", "vflip"] = field(
+        "transform applied alike to every frame of the target's observations")
+
+
+@dataclasses.dataclass(frozen=True)
+class Params:
+    """The keys of params.yaml that stages 1 and 2 read."""
+
+    seed: int = field("seed of python, numpy, torch and the environments", ge=0)
+    device: Literal["auto", "cpu", "cuda"] = field("torch device; auto takes CUDA when present")
+    lambda_cyc: float = field("weight of the cycle-consistency loss", ge=0.0)
+    lambda_q: float = field("weight of the Q-loss", ge=0.0)
+    lambda_m: float = field("weight of the model loss", ge=0.0)
+    env: EnvConfig = field("the game and its preprocessing")
+    source: SourceConfig = field("stage train_source")
+    memory: MemoryConfig = field("the collect_*_memory stages")
+    target: TargetConfig = field("the target task")
+
+
+def _type_name(tp: Any) -> str:
+    return getattr(tp, "__name__", str(tp))
+
+
+def _check_value(tp: Any, value: Any, where: str, meta: dict[str, Any]) -> Any:
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        return parse(tp, value, where)
+    if origin is Literal:
+        choices = typing.get_args(tp)
+        if value not in choices:
+            raise ConfigError(f"{where}: must be one of {', '.join(map(str, choices))}, got {value!r}")
+        return value
+    if origin in (typing.Union, types.UnionType):
+        raise TypeError(f"unsupported config type at {where}")
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: must be true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where}: must be an integer, got {value!r}")
+    elif tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where}: must be a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{where}: must be finite, got {value!r}")
+    elif tp is str:
+        if not isinstance(value, str) or not value:
+            raise ConfigError(f"{where}: must be a non-empty string, got {value!r}")
+        return value
+    else:
+        raise TypeError(f"unsupported config type {_type_name(tp)} at {where}")
+    for key, ok, word in (("gt", lambda v, b: v > b, ">"), ("ge", lambda v, b: v >= b, ">="),
+                          ("lt", lambda v, b: v < b, "<"), ("le", lambda v, b: v <= b, "<=")):
+        bound = meta.get(key)
+        if bound is not None and not ok(value, bound):
+            raise ConfigError(f"{where}: must be {word} {bound}, got {value!r}")
+    return value
+
+
+def _join(where: str, name: str) -> str:
+    return f"{where}{name}" if where.endswith(" ") else f"{where}.{name}"
+
+
+def parse(cls: type[T], data: Any, where: str) -> T:
+    """Build the frozen dataclass `cls` from a mapping, refusing anything that does not fit."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: must be a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(f"{_join(where, unknown[0])}: unknown key (known: {', '.join(fields)})")
+    values = {}
+    for name, f in fields.items():
+        if name not in data:
+            raise ConfigError(f"{_join(where, name)}: missing key ({f.metadata.get('doc', '')})")
+        values[name] = _check_value(hints[name], data[name], _join(where, name), dict(f.metadata))
+    return cls(**values)
+
+
+def read_yaml(path: str | Path) -> Any:
+    """Read a YAML file, with a one-line error for a missing or malformed file."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"{p}: file not found")
+    try:
+        return yaml.safe_load(p.read_text())
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        line = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{p}: not valid YAML{line}") from None
+
+
+def load_params(path: str | Path = "params.yaml") -> Params:
+    """Read and validate the whole params file."""
+    data = read_yaml(path)
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: must be a mapping of keys, got {type(data).__name__}")
+    return parse(Params, data, f"{Path(path).name}: ")
+
+
+def section_dict(cfg: Any) -> dict[str, Any]:
+    """A config as plain data, for hashing and for recording in artifacts."""
+    return dataclasses.asdict(cfg)

@@ -1,0 +1,137 @@
+"""PQN: parallel Q-learning with Q(lambda) returns, LayerNorm and no replay memory or target
+network (Gallici et al. 2024, "Simplifying Deep Temporal Difference Learning").
+
+Each update plays `rollout_steps` steps in `num_envs` environments with an epsilon-greedy policy,
+computes Q(lambda) returns from the Q-values seen while acting, and fits Q to them for `epochs`
+passes of `minibatches` minibatches. Rewards are clipped to their sign for learning only.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ktrl.checkpoint import Checkpointer
+from ktrl.config import EnvConfig, SourceConfig
+from ktrl.envs import AtariEnvs, EpisodeTracker
+from ktrl.losses import q_lambda_returns
+from ktrl.networks import QNetwork
+from ktrl.progress import LearningLog, linear_schedule
+
+
+@dataclass
+class TrainResult:
+    """A trained Q-network and how it got there."""
+
+    net: QNetwork
+    log: LearningLog
+
+
+def _autocast(enabled: bool) -> torch.autocast:
+    return torch.autocast("cpu", dtype=torch.bfloat16, enabled=enabled)
+
+
+def _max_q(net: QNetwork, obs: np.ndarray, device: torch.device, bf16: bool) -> torch.Tensor:
+    with torch.no_grad(), _autocast(bf16):
+        return net(torch.from_numpy(obs).to(device)).max(1).values.float().cpu()
+
+
+def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.device,
+              ckpt: Checkpointer, progress: bool = True) -> TrainResult:
+    p = cfg.pqn
+    n, horizon = p.num_envs, p.rollout_steps
+    batch = n * horizon
+    num_updates = math.ceil(cfg.total_steps / batch)
+    minibatch = max(1, batch // p.minibatches)
+    rng = np.random.default_rng(seed)
+    gen = torch.Generator().manual_seed(seed)
+
+    probe = AtariEnvs(env_cfg, 1, seed)
+    n_actions = probe.n_actions
+    probe.close()
+    net = QNetwork(n_actions, cfg.width, cfg.layer_norm).to(device)
+    opt = torch.optim.Adam(net.parameters(), lr=p.lr, eps=1e-5)
+    log = LearningLog(num_updates * batch, cfg.curve_every)
+    start = 0
+    saved = ckpt.load()
+    if saved is not None:
+        net.load_state_dict(saved["net"])
+        opt.load_state_dict(saved["opt"])
+        log.restore(saved["log"])
+        rng.bit_generator.state = saved["rng"]
+        gen.set_state(saved["gen"])
+        start = saved["update"]
+    # A resumed run plays new games: the emulators' state is not part of the checkpoint.
+    envs = AtariEnvs(env_cfg, n, seed + 7919 * start)
+    tracker = EpisodeTracker(n)
+    obs = envs.reset()
+    if progress:
+        log.start_bar()
+    last_save = log.seconds
+
+    obs_buf = np.empty((horizon, n, *obs.shape[1:]), np.uint8)
+    act_buf = np.empty((horizon, n), np.int64)
+    rew_buf = torch.empty(horizon, n)
+    val_buf = torch.empty(horizon + 1, n)  # max_a Q(s_t, a) of the states acted in
+    term_buf = torch.empty(horizon, n, dtype=torch.bool)
+    cut_buf = torch.empty(horizon, n, dtype=torch.bool)
+    trunc_val = torch.zeros(horizon, n)
+    loss_val = float("nan")
+    for update in range(start, num_updates):
+        frac_steps = update * batch
+        eps = linear_schedule(p.eps_start, p.eps_end, p.eps_decay_fraction * cfg.total_steps,
+                              frac_steps)
+        for group in opt.param_groups:
+            group["lr"] = p.lr * (1.0 - update / num_updates)
+        net.eval()
+        trunc_val.zero_()
+        for t in range(horizon):
+            with torch.no_grad(), _autocast(cfg.bf16):
+                q = net(torch.from_numpy(obs).to(device)).float().cpu()
+            greedy = q.argmax(1).numpy()
+            explore = rng.random(n) < eps
+            actions = np.where(explore, rng.integers(0, n_actions, n), greedy)
+            step = envs.step(actions)
+            obs_buf[t], act_buf[t], val_buf[t] = obs, actions, q.max(1).values
+            rew_buf[t] = torch.from_numpy(np.sign(step.reward))
+            term_buf[t] = torch.from_numpy(step.terminated)
+            cut_buf[t] = torch.from_numpy(step.terminated | step.truncated)
+            trunc_only = step.truncated & ~step.terminated
+            if trunc_only.any():
+                trunc_val[t, torch.from_numpy(trunc_only)] = _max_q(
+                    net, step.final_obs[trunc_only], device, cfg.bf16)
+            log.add_games([ret for _, ret, _ in tracker.update(step.reward, cut_buf[t].numpy())])
+            obs = step.obs
+        val_buf[horizon] = _max_q(net, obs, device, cfg.bf16)
+        next_value = torch.where(cut_buf, trunc_val, val_buf[1:])
+        next_value = torch.where(term_buf, torch.zeros(()), next_value)
+        returns = q_lambda_returns(rew_buf, next_value, cut_buf, p.gamma, p.td_lambda)
+
+        net.train()
+        flat_obs = torch.from_numpy(obs_buf.reshape(batch, *obs_buf.shape[2:]))
+        flat_act = torch.from_numpy(act_buf.reshape(batch))
+        flat_ret = returns.reshape(batch)
+        for _ in range(p.epochs):
+            perm = torch.randperm(batch, generator=gen)
+            for i in range(0, batch, minibatch):
+                idx = perm[i:i + minibatch]
+                with _autocast(cfg.bf16):
+                    q = net(flat_obs[idx].to(device))
+                q_a = q.gather(1, flat_act[idx].to(device)[:, None]).squeeze(1)
+                loss = 0.5 * (q_a - flat_ret[idx].to(device)).pow(2).mean()
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(net.parameters(), p.max_grad_norm)
+                opt.step()
+                loss_val = float(loss)
+        log.advance(batch, eps=eps, loss=loss_val)
+        if log.seconds - last_save >= cfg.checkpoint_seconds or update + 1 == num_updates:
+            ckpt.save({"net": net.state_dict(), "opt": opt.state_dict(), "log": log.state(),
+                       "rng": rng.bit_generator.state, "gen": gen.get_state(), "update": update + 1})
+            last_save = log.seconds
+    envs.close()
+    log.close()
+    return TrainResult(net.eval(), log)

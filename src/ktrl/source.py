@@ -1,0 +1,61 @@
+"""Stage 1's work: learn Q_S on the source task with the chosen algorithm, then measure it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from ktrl.checkpoint import Checkpointer
+from ktrl.config import Params
+from ktrl.envs import AtariEnvs
+from ktrl.networks import QNetwork
+from ktrl.play import epsilon_greedy, greedy_policy, play_games
+
+
+@dataclass
+class SourceOutcome:
+    net: QNetwork
+    metrics: dict[str, Any]
+    curve: list[dict[str, Any]]
+
+
+def evaluate_q(net: QNetwork, params: Params, games: int, epsilon: float, num_envs: int,
+               seed: int, device: torch.device, transform: str = "identity",
+               bf16: bool = False) -> list[float]:
+    """Scores of `games` games of argmax_a Q(s, a) with exploration `epsilon`."""
+    rng = np.random.default_rng(seed)
+    with AtariEnvs(params.env, min(num_envs, games), seed, transform) as envs:
+        policy = epsilon_greedy(greedy_policy(net, device, bf16), epsilon, envs.n_actions, rng)
+        return play_games(envs, policy, games)
+
+
+def train_source(params: Params, device: torch.device, ckpt: Checkpointer,
+                 progress: bool = True) -> SourceOutcome:
+    cfg = params.source
+    if cfg.algo == "pqn":
+        from ktrl.pqn import train_pqn as train
+    else:
+        from ktrl.dqn import train_dqn as train
+    result = train(cfg, params.env, params.seed, device, ckpt, progress)
+    train_seconds = result.log.seconds
+    # Evaluation seeds differ from training seeds: the agent is measured on games it never saw.
+    scores = evaluate_q(result.net, params, cfg.eval_games, cfg.eval_epsilon, cfg.eval_envs,
+                        params.seed + 10_000, device, bf16=cfg.bf16)
+    wall = result.log.seconds
+    metrics = {
+        "algo": cfg.algo,
+        "game": params.env.game,
+        "eval_mean_reward": round(float(np.mean(scores)), 3),
+        "eval_std_reward": round(float(np.std(scores)), 3),
+        "eval_games": len(scores),
+        "eval_epsilon": cfg.eval_epsilon,
+        "env_steps": result.log.steps,
+        "train_games": result.log.games,
+        "train_seconds": round(train_seconds, 1),
+        "wall_seconds": round(wall, 1),
+        "steps_per_second": round(result.log.steps / max(train_seconds, 1e-9), 1),
+    }
+    return SourceOutcome(result.net, metrics, result.log.curve)
