@@ -1,0 +1,99 @@
+"""DQN as in the paper's Algorithm 1: one environment, a replay memory of n_M transitions, an
+epsilon-greedy behaviour policy, Huber loss on the one-step target of a target network that is
+synchronised every n_U updates, RMSprop. Rewards are clipped to their sign for learning only."""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+import torch
+
+from ktrl.checkpoint import Checkpointer
+from ktrl.config import EnvConfig, SourceConfig
+from ktrl.envs import AtariEnvs, EpisodeTracker
+from ktrl.losses import huber_loss, td_target
+from ktrl.networks import QNetwork
+from ktrl.pqn import TrainResult
+from ktrl.progress import LearningLog, linear_schedule
+from ktrl.replay import ReplayMemory
+
+
+def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.device,
+              ckpt: Checkpointer, progress: bool = True) -> TrainResult:
+    p = cfg.dqn
+    rng = np.random.default_rng(seed)
+    chunk = 1000  # agent steps between progress and checkpoint checks
+    num_chunks = math.ceil(cfg.total_steps / chunk)
+    envs = AtariEnvs(env_cfg, 1, seed)
+    n_actions = envs.n_actions
+    net = QNetwork(n_actions, cfg.width, cfg.layer_norm).to(device)
+    target = copy.deepcopy(net).eval()
+    opt = torch.optim.RMSprop(net.parameters(), lr=p.lr)
+    memory = ReplayMemory(p.replay_size)
+    log = LearningLog(num_chunks * chunk, cfg.curve_every)
+    start, updates = 0, 0
+    saved = ckpt.load()
+    if saved is not None:
+        # The replay memory is not checkpointed (hundreds of MB): a resumed run refills it.
+        net.load_state_dict(saved["net"])
+        target.load_state_dict(saved["target"])
+        opt.load_state_dict(saved["opt"])
+        log.restore(saved["log"])
+        rng.bit_generator.state = saved["rng"]
+        start, updates = saved["chunk"], saved["updates"]
+        envs.close()
+        envs = AtariEnvs(env_cfg, 1, seed + 7919 * start)
+    tracker = EpisodeTracker(1)
+    obs = envs.reset()
+    memory.start_game(obs[0])
+    filled = 0
+    if progress:
+        log.start_bar()
+    last_save = log.seconds
+    loss_val = float("nan")
+    for c in range(start, num_chunks):
+        for _ in range(chunk):
+            step_no = c * chunk + _
+            eps = linear_schedule(p.eps_start, p.eps_end, p.eps_decay_steps, step_no)
+            if rng.random() < eps:
+                action = int(rng.integers(0, n_actions))
+            else:
+                with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+                    action = int(net(torch.from_numpy(obs).to(device)).argmax(1)[0])
+            step = envs.step(np.array([action]))
+            done = bool(step.terminated[0] | step.truncated[0])
+            memory.add(action, float(np.sign(step.reward[0])), step.final_obs[0] if done else step.obs[0],
+                       bool(step.terminated[0]))
+            filled += 1
+            log.add_games([ret for _, ret, _ in tracker.update(step.reward, np.array([done]))])
+            obs = step.obs
+            if done:
+                memory.start_game(obs[0])
+            if filled >= p.learning_starts and step_no % p.train_every == 0:
+                b = memory.sample(p.batch_size, rng)
+                with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+                    next_max = target(torch.from_numpy(b.next_obs).to(device)).max(1).values.float()
+                y = td_target(torch.from_numpy(b.reward).to(device), next_max,
+                              torch.from_numpy(b.terminated).to(device), p.gamma)
+                with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+                    q = net(torch.from_numpy(b.obs).to(device))
+                q_a = q.gather(1, torch.from_numpy(b.action).to(device)[:, None]).squeeze(1)
+                loss = huber_loss(q_a, y)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                loss_val = float(loss.detach())
+                updates += 1
+                if updates % p.target_sync == 0:
+                    target.load_state_dict(net.state_dict())
+        log.advance(chunk, eps=eps, loss=loss_val)
+        if log.seconds - last_save >= cfg.checkpoint_seconds or c + 1 == num_chunks:
+            ckpt.save({"net": net.state_dict(), "target": target.state_dict(), "opt": opt.state_dict(),
+                       "log": log.state(), "rng": rng.bit_generator.state, "chunk": c + 1,
+                       "updates": updates})
+            last_save = log.seconds
+    envs.close()
+    log.close()
+    return TrainResult(net.eval(), log)

@@ -126,7 +126,7 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.de
                 loss.backward()
                 torch.nn.utils.clip_grad_norm_(net.parameters(), p.max_grad_norm)
                 opt.step()
-                loss_val = float(loss)
+                loss_val = float(loss.detach())
         log.advance(batch, eps=eps, loss=loss_val)
         if log.seconds - last_save >= cfg.checkpoint_seconds or update + 1 == num_updates:
             ckpt.save({"net": net.state_dict(), "opt": opt.state_dict(), "log": log.state(),
