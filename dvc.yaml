@@ -34,3 +34,51 @@ stages:
           x: step
           y: reward
           title: "train_source: mean score of the last 20 training games"
+
+  collect_source_memory:
+    cmd: >-
+      python stages/collect_memory.py --role source
+      --model models/q_source.pt
+      --out data/memories/source.zarr
+      --metrics metrics/source_memory.json
+    deps:
+      - stages/collect_memory.py
+      - src/ktrl/collect.py
+      - src/ktrl/memory.py
+      - src/ktrl/envs.py
+      - src/ktrl/play.py
+      - models/q_source.pt
+    params:
+      - seed
+      - device
+      - env
+      - memory
+    outs:
+      - data/memories/source.zarr
+    metrics:
+      - metrics/source_memory.json:
+          cache: false
+
+  collect_target_memory:
+    cmd: >-
+      python stages/collect_memory.py --role target
+      --out data/memories/target.zarr
+      --metrics metrics/target_memory.json
+    deps:
+      - stages/collect_memory.py
+      - src/ktrl/collect.py
+      - src/ktrl/memory.py
+      - src/ktrl/envs.py
+      - src/ktrl/play.py
+    params:
+      - seed
+      - env
+      - memory.transitions
+      - memory.num_envs
+      - memory.chunk_transitions
+      - target
+    outs:
+      - data/memories/target.zarr
+    metrics:
+      - metrics/target_memory.json:
+          cache: false

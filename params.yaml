@@ -18,7 +18,7 @@ env:
 source:
   algo: pqn             # pqn (fast, default) | dqn (the paper's Algorithm 1)
   total_steps: 2000000
-  width: 1.0            # 1.0 is the paper's Nature CNN
+  width: 0.5            # 1.0 is the paper's Nature CNN; half width learns Pong 1.3x faster here
   layer_norm: true
   bf16: true
   eval_games: 20
@@ -30,8 +30,9 @@ source:
     num_envs: 64
     rollout_steps: 16
     epochs: 2
-    minibatches: 4
+    minibatches: 8
     lr: 0.00025
+    lr_decay: false
     gamma: 0.99
     td_lambda: 0.65
     eps_start: 1.0
@@ -58,3 +59,34 @@ memory:
 
 target:
   transform: rot90      # identity | rot90 | rot180 | rot270 | hflip | vflip
+
+env_model:
+  filters: 16
+  blocks: 4
+  epochs: 6
+  batch_size: 32
+  lr: 0.001
+  val_fraction: 0.1
+  bf16: true
+
+correspondence:
+  generator: rotation   # rotation | resnet | resnet_rotation
+  filters: 16
+  blocks: 3
+  disc_filters: 32
+  disc_layers: 3
+  gan_mode: lsgan
+  steps: 3000
+  batch_size: 16
+  lr: 0.0002
+  rotation_lr: 0.01
+  beta1: 0.5
+  beta2: 0.999
+  decay_fraction: 0.5
+  pool_size: 50
+  eval_every: 250
+  eval_games: 5
+  eval_envs: 5
+  log_every: 25
+  bf16: true
+  checkpoint_seconds: 60

@@ -55,7 +55,8 @@ class PQNConfig:
     rollout_steps: int = field("steps per environment between updates", ge=1)
     epochs: int = field("passes over each rollout", ge=1)
     minibatches: int = field("minibatches each rollout is split into", ge=1)
-    lr: float = field("Adam learning rate, linearly decayed to 0 over total_steps", gt=0.0)
+    lr: float = field("Adam learning rate", gt=0.0)
+    lr_decay: bool = field("decay the learning rate linearly to 0 over total_steps")
     gamma: float = field("discount factor", gt=0.0, le=1.0)
     td_lambda: float = field("lambda of the Q(lambda) returns", ge=0.0, le=1.0)
     eps_start: float = field("exploration epsilon at step 0", ge=0.0, le=1.0)
@@ -119,8 +120,49 @@ class TargetConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class EnvModelConfig:
+    """Stage train_env_model: F_S, (s_t, a_t) -> s_t+1, learned on M_S."""
+
+    filters: int = field("filters of the first layer of the ResNet (the paper: 64)", ge=1)
+    blocks: int = field("residual blocks; the action enters the middle one (the paper: 9)", ge=1)
+    epochs: int = field("passes over the training split", ge=1)
+    batch_size: int = field("minibatch size", ge=2)
+    lr: float = field("Adam learning rate, linearly decayed to 0", gt=0.0)
+    val_fraction: float = field("share of M_S held out for validation", gt=0.0, lt=1.0)
+    bf16: bool = field("bfloat16 autocast on the CPU")
+
+
+@dataclasses.dataclass(frozen=True)
+class CorrespondenceConfig:
+    """Stage learn_correspondence: G_S, G_T, D_S, D_T of the RL-specific CycleGAN."""
+
+    generator: Literal["rotation", "resnet", "resnet_rotation"] = field(
+        "rotation: one learnable angle; resnet: the CycleGAN ResNet; resnet_rotation: both")
+    filters: int = field("ResNet generator filters (the paper: 64)", ge=1)
+    blocks: int = field("ResNet generator residual blocks (the paper: 9)", ge=1)
+    disc_filters: int = field("PatchGAN filters of the first layer (the paper: 64)", ge=1)
+    disc_layers: int = field("PatchGAN strided layers (the paper: 3)", ge=1)
+    gan_mode: Literal["lsgan", "log"] = field("lsgan as the authors' code, log as the paper")
+    steps: int = field("generator updates (one discriminator update each)", ge=1)
+    batch_size: int = field("transitions per memory per update", ge=1)
+    lr: float = field("Adam learning rate of the networks", gt=0.0)
+    rotation_lr: float = field("Adam learning rate of rotation angles (radians)", gt=0.0)
+    beta1: float = field("Adam beta1", ge=0.0, lt=1.0)
+    beta2: float = field("Adam beta2", ge=0.0, lt=1.0)
+    decay_fraction: float = field("final share of steps over which lr decays linearly to 0",
+                                  ge=0.0, le=1.0)
+    pool_size: int = field("image pool size (0: none)", ge=0)
+    eval_every: int = field("updates between evaluations of Q_S(G_T(s)) on the target", ge=1)
+    eval_games: int = field("games per evaluation", ge=1)
+    eval_envs: int = field("environments that play them in parallel", ge=1)
+    log_every: int = field("updates between loss-curve points", ge=1)
+    bf16: bool = field("bfloat16 autocast on the CPU")
+    checkpoint_seconds: float = field("wall seconds between checkpoints", gt=0.0)
+
+
+@dataclasses.dataclass(frozen=True)
 class Params:
-    """The keys of params.yaml that stages 1 and 2 read."""
+    """Every key of params.yaml."""
 
     seed: int = field("seed of python, numpy, torch and the environments", ge=0)
     device: Literal["auto", "cpu", "cuda"] = field("torch device; auto takes CUDA when present")
@@ -131,6 +173,8 @@ class Params:
     source: SourceConfig = field("stage train_source")
     memory: MemoryConfig = field("the collect_*_memory stages")
     target: TargetConfig = field("the target task")
+    env_model: EnvModelConfig = field("stage train_env_model")
+    correspondence: CorrespondenceConfig = field("stage learn_correspondence")
 
 
 def _type_name(tp: Any) -> str:

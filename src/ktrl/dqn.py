@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import math
+import sys
 
 import numpy as np
 import torch
@@ -43,6 +44,7 @@ def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.de
         log.restore(saved["log"])
         rng.bit_generator.state = saved["rng"]
         start, updates = saved["chunk"], saved["updates"]
+        print(f"resuming from checkpoint at step {log.steps}", file=sys.stderr)
         envs.close()
         envs = AtariEnvs(env_cfg, 1, seed + 7919 * start)
     tracker = EpisodeTracker(1)

@@ -1,41 +1,56 @@
-"""Model files: weights with the constructor arguments that rebuild the network."""
+"""Model files: weights with the constructor arguments that rebuild the network.
+
+A file is a dict {"format", "arch", "meta", "state_dict"} saved by torch; loading checks the format
+and that the weights fit the recorded architecture, and says in one line what is wrong."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import torch
+from torch import nn
 
 from ktrl.errors import KtError
 from ktrl.io import atomic_path
 from ktrl.networks import QNetwork
 
-_FORMAT = "ktrl.qnetwork/1"
+M = TypeVar("M", bound=nn.Module)
+Q_FORMAT = "ktrl.qnetwork/1"
 
 
-def save_qnetwork(path: str | Path, net: QNetwork, meta: dict[str, Any]) -> None:
-    state = {"format": _FORMAT, "arch": net.arch, "meta": meta,
-             "state_dict": {k: v.detach().cpu() for k, v in net.state_dict().items()}}
+def save_module(path: str | Path, fmt: str, module: nn.Module, meta: dict[str, Any]) -> None:
+    state = {"format": fmt, "arch": dict(module.arch), "meta": meta,
+             "state_dict": {k: v.detach().cpu() for k, v in module.state_dict().items()}}
     with atomic_path(path) as tmp:
         torch.save(state, tmp)
 
 
-def load_qnetwork(path: str | Path, device: torch.device | str = "cpu") -> tuple[QNetwork, dict]:
-    """Rebuild a saved Q-network in eval mode; one-line errors for a missing or damaged file."""
+def load_module(path: str | Path, fmt: str, build: Callable[..., M], stage: str,
+                device: torch.device | str = "cpu") -> tuple[M, dict[str, Any]]:
+    """Rebuild a saved module in eval mode, or raise a KtError naming the file and the fault."""
     p = Path(path)
     if not p.is_file():
-        raise KtError(f"{p}: model file not found (run the stage that writes it: dvc repro)")
+        raise KtError(f"{p}: model file not found (run the stage that writes it: dvc repro {stage})")
     try:
         state = torch.load(p, map_location="cpu", weights_only=True)
     except Exception as e:
         raise KtError(f"{p}: not a readable model file ({type(e).__name__}), truncated or corrupt?") from None
-    if not isinstance(state, dict) or state.get("format") != _FORMAT:
-        raise KtError(f"{p}: not a {_FORMAT} file")
+    if not isinstance(state, dict) or state.get("format") != fmt:
+        raise KtError(f"{p}: not a {fmt} file")
     try:
-        net = QNetwork(**state["arch"])
-        net.load_state_dict(state["state_dict"])
+        module = build(**state["arch"])
+        module.load_state_dict(state["state_dict"])
     except (TypeError, RuntimeError, KeyError) as e:
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise KtError(f"{p}: weights do not fit the recorded architecture: {first}") from None
-    return net.to(device).eval(), dict(state.get("meta", {}))
+    return module.to(device).eval(), dict(state.get("meta", {}))
+
+
+def save_qnetwork(path: str | Path, net: QNetwork, meta: dict[str, Any]) -> None:
+    save_module(path, Q_FORMAT, net, meta)
+
+
+def load_qnetwork(path: str | Path, device: torch.device | str = "cpu") -> tuple[QNetwork, dict]:
+    return load_module(path, Q_FORMAT, QNetwork, "train_source", device)

@@ -9,6 +9,7 @@ passes of `minibatches` minibatches. Rewards are clipped to their sign for learn
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,6 +65,7 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.de
         rng.bit_generator.state = saved["rng"]
         gen.set_state(saved["gen"])
         start = saved["update"]
+        print(f"resuming from checkpoint at step {log.steps}", file=sys.stderr)
     # A resumed run plays new games: the emulators' state is not part of the checkpoint.
     envs = AtariEnvs(env_cfg, n, seed + 7919 * start)
     tracker = EpisodeTracker(n)
@@ -85,7 +87,7 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.de
         eps = linear_schedule(p.eps_start, p.eps_end, p.eps_decay_fraction * cfg.total_steps,
                               frac_steps)
         for group in opt.param_groups:
-            group["lr"] = p.lr * (1.0 - update / num_updates)
+            group["lr"] = p.lr * (1.0 - update / num_updates) if p.lr_decay else p.lr
         net.eval()
         trunc_val.zero_()
         for t in range(horizon):

@@ -1,0 +1,21 @@
+# The two commands of the README. `make repro` installs and runs the whole pipeline;
+# `make test` installs the test tools, then runs ruff and the test suite.
+PYTHON ?= python3
+
+.PHONY: install install-dev repro test bench
+
+install:
+	$(PYTHON) -m pip install -q -e .
+
+install-dev:
+	$(PYTHON) -m pip install -q -e '.[dev]'
+
+repro: install
+	DVC_NO_ANALYTICS=1 dvc repro
+
+test: install-dev
+	$(PYTHON) -m ruff check src stages tests
+	$(PYTHON) -m pytest -q tests
+
+bench: install
+	$(PYTHON) -m ktrl.benchmark

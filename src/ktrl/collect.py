@@ -1,0 +1,41 @@
+"""Stage 2's work: fill an experience memory by playing a policy on the source or target task."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import torch
+
+from ktrl.config import Params
+from ktrl.envs import AtariEnvs
+from ktrl.modelio import load_qnetwork
+from ktrl.play import Transitions, collect, epsilon_greedy, greedy_policy, random_policy
+
+Role = Literal["source", "target"]
+
+
+def collect_memory(params: Params, role: Role, device: torch.device,
+                   model: str | Path | None = None) -> tuple[Transitions, dict[str, Any], list[float]]:
+    """M_S: Q_S's epsilon-greedy policy on the source task. M_T: the uniform random policy on
+    the target task, independent of Q_S. Returns the transitions, the store's attributes and the
+    scores of the games that ended while collecting."""
+    cfg = params.memory
+    rng = np.random.default_rng(params.seed + (1 if role == "source" else 2))
+    transform = "identity" if role == "source" else params.target.transform
+    env_seed = params.seed + (20_000 if role == "source" else 30_000)
+    with AtariEnvs(params.env, cfg.num_envs, env_seed, transform) as envs:
+        if role == "source":
+            if model is None:
+                raise ValueError("the source memory needs Q_S")
+            net, meta = load_qnetwork(model, device)
+            policy = epsilon_greedy(greedy_policy(net, device), cfg.source_epsilon, envs.n_actions, rng)
+            epsilon, name = cfg.source_epsilon, "q_source_epsilon_greedy"
+        else:
+            policy, epsilon, name = random_policy(envs.n_actions, rng), 1.0, "uniform_random"
+        data, scores = collect(envs, policy, cfg.transitions)
+        attrs = {"role": role, "env": asdict(params.env), "transform": transform, "policy": name,
+                 "epsilon": epsilon, "seed": params.seed, "n_actions": envs.n_actions}
+    return data, attrs, scores

@@ -1,0 +1,299 @@
+"""The correspondence learner: an RL-specific CycleGAN between the source and target memories.
+
+G_T maps target states into the source task, G_S the other way; D_S tells real source states from
+G_T's outputs, D_T real target states from G_S's. Q_S and F_S are frozen (no parameter of theirs
+changes) but differentiable, so L_Q and L_M reach the generators through them. Every `eval_every`
+updates, argmax_a Q_S(G_T(s), a) plays the target task and the best G_T so far is kept.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import sys
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from ktrl.checkpoint import Checkpointer
+from ktrl.config import CorrespondenceConfig, Params
+from ktrl.envs import AtariEnvs
+from ktrl.gan_losses import cycle_loss, gan_loss, model_loss, q_loss, weighted_sum
+from ktrl.gan_networks import (
+    PatchDiscriminator,
+    ResnetGenerator,
+    ResnetRotationGenerator,
+    RotationGenerator,
+    init_weights,
+)
+from ktrl.image_pool import ImagePool
+from ktrl.networks import QNetwork, to_unit
+from ktrl.play import Transitions, play_games
+from ktrl.progress import LearningLog
+
+TERMS = ("gan", "cyc", "q", "m")
+
+
+def make_generator(cfg: CorrespondenceConfig) -> nn.Module:
+    """A generator of the configured kind; nothing in it is set from the target transform."""
+    if cfg.generator == "rotation":
+        return RotationGenerator()
+    if cfg.generator == "resnet":
+        g = ResnetGenerator(4, 4, cfg.filters, cfg.blocks)
+        init_weights(g)
+        return g
+    g = ResnetRotationGenerator(4, cfg.filters, cfg.blocks)
+    init_weights(g.resnet)
+    return g
+
+
+def rotation_of(g: nn.Module) -> RotationGenerator | None:
+    if isinstance(g, RotationGenerator):
+        return g
+    return getattr(g, "rotation", None)
+
+
+@dataclass
+class Models:
+    g_s: nn.Module
+    g_t: nn.Module
+    d_s: nn.Module
+    d_t: nn.Module
+
+    def generators(self) -> list[nn.Module]:
+        return [self.g_s, self.g_t]
+
+    def discriminators(self) -> list[nn.Module]:
+        return [self.d_s, self.d_t]
+
+
+def make_models(cfg: CorrespondenceConfig, device: torch.device) -> Models:
+    def disc() -> nn.Module:
+        d = PatchDiscriminator(4, cfg.disc_filters, cfg.disc_layers)
+        init_weights(d)
+        return d
+
+    return Models(make_generator(cfg).to(device), make_generator(cfg).to(device),
+                  disc().to(device), disc().to(device))
+
+
+def make_optimizers(models: Models, cfg: CorrespondenceConfig) -> tuple[torch.optim.Optimizer, ...]:
+    """Adam for the generators (angles with their own lr) and for the discriminators."""
+    angles, weights = [], []
+    for g in models.generators():
+        for name, p in g.named_parameters():
+            (angles if name.endswith("angle") else weights).append(p)
+    groups = [{"params": weights, "lr": cfg.lr, "base_lr": cfg.lr}] if weights else []
+    if angles:
+        groups.append({"params": angles, "lr": cfg.rotation_lr, "base_lr": cfg.rotation_lr})
+    opt_g = torch.optim.Adam(groups, betas=(cfg.beta1, cfg.beta2))
+    d_params = [p for d in models.discriminators() for p in d.parameters()]
+    opt_d = torch.optim.Adam([{"params": d_params, "lr": cfg.lr, "base_lr": cfg.lr}],
+                             betas=(cfg.beta1, cfg.beta2))
+    return opt_g, opt_d
+
+
+def lr_factor(step: int, steps: int, decay_fraction: float) -> float:
+    """Flat, then linear decay to 0 over the last `decay_fraction` of the steps."""
+    decay_start = steps * (1.0 - decay_fraction)
+    if step < decay_start or decay_fraction == 0.0:
+        return 1.0
+    return max(0.0, 1.0 - (step - decay_start) / max(1.0, steps - decay_start))
+
+
+class Batch(dict):
+    """real_s, real_t, next_t (float32 [0,1]) and action_t, for one update."""
+
+
+def sample_batch(mem_s: Transitions, mem_t: Transitions, size: int, rng: np.random.Generator,
+                 device: torch.device) -> Batch:
+    i = rng.integers(0, len(mem_s.action), size)
+    j = rng.integers(0, len(mem_t.action), size)
+    return Batch(real_s=to_unit(torch.from_numpy(mem_s.obs[i]).to(device)),
+                 real_t=to_unit(torch.from_numpy(mem_t.obs[j]).to(device)),
+                 next_t=to_unit(torch.from_numpy(mem_t.next_obs[j]).to(device)),
+                 action_t=torch.from_numpy(mem_t.action[j]).to(device))
+
+
+def generator_terms(models: Models, batch: Batch, q_net: nn.Module, env_model: nn.Module,
+                    gan_mode: str) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+    """The four loss terms of the generators, and the images the discriminators need."""
+    real_s, real_t = batch["real_s"], batch["real_t"]
+    fake_s = models.g_t(real_t)  # target states seen in the source task
+    fake_t = models.g_s(real_s)
+    rec_s, rec_t = models.g_t(fake_t), models.g_s(fake_s)
+    terms = {
+        "gan": gan_loss(models.d_s(fake_s), True, gan_mode) + gan_loss(models.d_t(fake_t), True, gan_mode),
+        "cyc": cycle_loss(real_s, rec_s, real_t, rec_t),
+        "q": q_loss(q_net, real_s, rec_s),
+        "m": model_loss(env_model, fake_s, batch["action_t"], models.g_t(batch["next_t"])),
+    }
+    return terms, {"fake_s": fake_s, "fake_t": fake_t}
+
+
+def discriminator_loss(d: nn.Module, real: torch.Tensor, fake: torch.Tensor, gan_mode: str) -> torch.Tensor:
+    """0.5 (L(D(real), real) + L(D(fake), fake)), fakes detached from their generator."""
+    return 0.5 * (gan_loss(d(real), True, gan_mode) + gan_loss(d(fake.detach()), False, gan_mode))
+
+
+def update(models: Models, opts: tuple[torch.optim.Optimizer, ...], pools: tuple[ImagePool, ImagePool],
+           batch: Batch, q_net: nn.Module, env_model: nn.Module, weights: dict[str, float],
+           cfg: CorrespondenceConfig) -> dict[str, float]:
+    """One generator step then one discriminator step; returns each term as a float."""
+    opt_g, opt_d = opts
+    for d in models.discriminators():
+        d.requires_grad_(False)
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+        terms, fakes = generator_terms(models, batch, q_net, env_model, cfg.gan_mode)
+        total = weighted_sum({k: v.float() for k, v in terms.items()}, weights)
+    opt_g.zero_grad(set_to_none=True)
+    total.backward()
+    opt_g.step()
+    for d in models.discriminators():
+        d.requires_grad_(True)
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+        fake_s, fake_t = pools[0].query(fakes["fake_s"]), pools[1].query(fakes["fake_t"])
+        loss_d = (discriminator_loss(models.d_s, batch["real_s"], fake_s, cfg.gan_mode)
+                  + discriminator_loss(models.d_t, batch["real_t"], fake_t, cfg.gan_mode)).float()
+    opt_d.zero_grad(set_to_none=True)
+    loss_d.backward()
+    opt_d.step()
+    out = {k: float(v.detach()) for k, v in terms.items()}
+    out["total"] = float(total.detach())
+    out["d"] = float(loss_d.detach())
+    return out
+
+
+def transfer_policy(q_net: nn.Module, g_t: nn.Module, device: torch.device):
+    """argmax_a Q_S(G_T(s), a) on raw target observations, every network in eval mode."""
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return q_net(g_t(to_unit(torch.from_numpy(obs).to(device)))).argmax(1).cpu().numpy()
+
+    return act
+
+
+def evaluate_transfer(q_net: nn.Module, g_t: nn.Module, params: Params, games: int, num_envs: int,
+                      seed: int, device: torch.device) -> list[float]:
+    was_training = g_t.training
+    g_t.eval()
+    with AtariEnvs(params.env, min(num_envs, games), seed, params.target.transform) as envs:
+        scores = play_games(envs, transfer_policy(q_net, g_t, device), games)
+    g_t.train(was_training)
+    return scores
+
+
+@dataclass
+class CorrespondenceOutcome:
+    best_g_t: nn.Module
+    metrics: dict[str, Any]
+    eval_curve: list[dict[str, Any]]
+    loss_curve: list[dict[str, Any]]
+    strips: list[tuple[int, np.ndarray]] = field(default_factory=list)
+
+
+def strip_image(g_t: nn.Module, frames_t: torch.Tensor) -> np.ndarray:
+    """Target frames (top) above their mapped frames (bottom), newest frame of each stack, uint8."""
+    was_training = g_t.training
+    g_t.eval()
+    with torch.no_grad():
+        mapped = g_t(frames_t)
+    g_t.train(was_training)
+    top = torch.cat(list(frames_t[:, -1]), dim=1)
+    bottom = torch.cat(list(mapped[:, -1].float()), dim=1)
+    return (torch.cat([top, bottom], dim=0).clamp(0, 1) * 255).round().byte().cpu().numpy()
+
+
+def learn_correspondence(params: Params, q_net: QNetwork, env_model: nn.Module, mem_s: Transitions,
+                         mem_t: Transitions, device: torch.device, ckpt: Checkpointer,
+                         progress: bool = True) -> CorrespondenceOutcome:
+    cfg = params.correspondence
+    weights = {"gan": 1.0, "cyc": params.lambda_cyc, "q": params.lambda_q, "m": params.lambda_m}
+    rng = np.random.default_rng(params.seed)
+    torch.manual_seed(params.seed)
+    for frozen in (q_net, env_model):
+        frozen.eval().requires_grad_(False)
+    models = make_models(cfg, device)
+    opts = make_optimizers(models, cfg)
+    pools = (ImagePool(cfg.pool_size, rng), ImagePool(cfg.pool_size, rng))
+    log = LearningLog(cfg.steps, cfg.log_every)
+    strip_frames = to_unit(torch.from_numpy(mem_t.obs[np.linspace(0, len(mem_t.action) - 1, 4).astype(int)]))
+    state: dict[str, Any] = {"step": 0, "best": -math.inf, "best_step": 0, "best_g_t": None,
+                             "eval_curve": [], "loss_curve": [], "strips": []}
+    saved = ckpt.load()
+    if saved is not None:
+        for name in ("g_s", "g_t", "d_s", "d_t"):
+            getattr(models, name).load_state_dict(saved[name])
+        for opt, s in zip(opts, saved["opts"], strict=True):
+            opt.load_state_dict(s)
+        pools[0].images, pools[1].images = saved["pools"]
+        log.restore(saved["log"])
+        rng.bit_generator.state = saved["rng"]
+        state = saved["state"]
+        print(f"resuming from checkpoint at step {state['step']}", file=sys.stderr)
+    if progress:
+        log.start_bar()
+    last_save = log.seconds
+    for m in models.generators() + models.discriminators():
+        m.train()
+    sums = dict.fromkeys((*TERMS, "total", "d"), 0.0)
+    count = 0
+    while state["step"] < cfg.steps:
+        step = state["step"]
+        factor = lr_factor(step, cfg.steps, cfg.decay_fraction)
+        for opt in opts:
+            for group in opt.param_groups:
+                group["lr"] = group["base_lr"] * factor
+        out = update(models, opts, pools, sample_batch(mem_s, mem_t, cfg.batch_size, rng, device),
+                     q_net, env_model, weights, cfg)
+        for k, v in out.items():
+            sums[k] += v
+        count += 1
+        state["step"] = step = step + 1
+        rot = rotation_of(models.g_t)
+        extra = {"angle": rot.degrees} if rot is not None else {}
+        if step % cfg.log_every == 0 or step == cfg.steps:
+            state["loss_curve"].append({"step": step, **{k: round(v / count, 6) for k, v in sums.items()},
+                                        **({"angle_degrees": round(rot.degrees, 3)} if rot else {})})
+            sums, count = dict.fromkeys(sums, 0.0), 0
+        if step % cfg.eval_every == 0 or step == cfg.steps:
+            scores = evaluate_transfer(q_net, models.g_t, params, cfg.eval_games, cfg.eval_envs,
+                                       params.seed + 40_000 + step, device)
+            mean = float(np.mean(scores))
+            log.add_games(scores)
+            state["eval_curve"].append({"step": step, "eval_reward": round(mean, 3),
+                                        "seconds": round(log.seconds, 1), **extra})
+            state["strips"].append((step, strip_image(models.g_t, strip_frames.to(device))))
+            if mean > state["best"]:
+                state.update(best=mean, best_step=step,
+                             best_g_t={k: v.detach().clone() for k, v in models.g_t.state_dict().items()})
+        log.advance(1, total=out["total"], m=out["m"], **extra)
+        if log.seconds - last_save >= cfg.checkpoint_seconds or step == cfg.steps:
+            ckpt.save({**{n: getattr(models, n).state_dict() for n in ("g_s", "g_t", "d_s", "d_t")},
+                       "opts": [o.state_dict() for o in opts], "pools": [pools[0].images, pools[1].images],
+                       "log": log.state(), "rng": rng.bit_generator.state, "state": state})
+            last_save = log.seconds
+    log.close()
+    best = copy.deepcopy(models.g_t)
+    best.load_state_dict(state["best_g_t"])
+    best.eval()
+    final = state["loss_curve"][-1]
+    metrics = {
+        "generator": cfg.generator,
+        "target_transform": params.target.transform,
+        "lambda_cyc": params.lambda_cyc, "lambda_q": params.lambda_q, "lambda_m": params.lambda_m,
+        "best_eval_reward": round(state["best"], 3),
+        "best_step": state["best_step"],
+        "final_eval_reward": state["eval_curve"][-1]["eval_reward"],
+        "steps": cfg.steps,
+        "wall_seconds": round(log.seconds, 1),
+        **{f"final_loss_{k}": final[k] for k in (*TERMS, "d")},
+    }
+    rot = rotation_of(best)
+    if rot is not None:
+        metrics["angle_degrees"] = round(rot.degrees, 3)
+    return CorrespondenceOutcome(best, metrics, state["eval_curve"], state["loss_curve"], state["strips"])

@@ -1,0 +1,145 @@
+"""The environment model F_S: (s_t, a_t) -> s_t+1 on the source task, learned from M_S.
+
+F predicts only the newest frame and shifts the stack: the first three frames of s_t+1 are the
+last three of s_t, exactly, so spending capacity on them would be waste. The new frame is the last
+frame of s_t plus a learned change, squashed into [0, 1], which makes "nothing moved" the easy
+default that the network improves on. Frames are float32 in [0, 1], as everywhere.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from ktrl.gan_networks import ResnetGenerator, init_weights
+from ktrl.modelio import load_module, save_module
+from ktrl.networks import to_unit
+from ktrl.play import Transitions
+
+_FORMAT = "ktrl.env_model/1"
+
+
+class EnvModel(nn.Module):
+    """(B,4,84,84) float32 in [0,1] or uint8, (B,) int actions -> (B,4,84,84) float32 in [0,1]."""
+
+    def __init__(self, n_actions: int, filters: int = 16, blocks: int = 4, norm: str = "instance"):
+        super().__init__()
+        self.arch = {"n_actions": n_actions, "filters": filters, "blocks": blocks, "norm": norm}
+        self.net = ResnetGenerator(4, 1, filters, blocks, norm, n_actions=n_actions,
+                                   action_block=blocks // 2, squash=False)
+
+    def new_frame(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """(B,4,H,W), (B,) -> (B,1,H,W): the predicted newest frame of s_t+1."""
+        x = to_unit(obs)
+        return (x[:, -1:] + torch.tanh(self.net(x, action))).clamp(0.0, 1.0)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        x = to_unit(obs)
+        return torch.cat([x[:, 1:], self.new_frame(x, action)], 1)
+
+
+@dataclass(frozen=True)
+class EnvModelSettings:
+    """What train_env_model needs (the env_model section of params.yaml)."""
+
+    filters: int
+    blocks: int
+    epochs: int
+    batch_size: int
+    lr: float
+    val_fraction: float
+    bf16: bool
+
+
+def split_indices(n: int, val_fraction: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """A random held-out split: (train indices, validation indices), both non-empty."""
+    perm = rng.permutation(n)
+    n_val = min(n - 1, max(1, round(n * val_fraction)))
+    return np.sort(perm[n_val:]), np.sort(perm[:n_val])
+
+
+def _batches(idx: np.ndarray, size: int):
+    for i in range(0, len(idx), size):
+        yield idx[i:i + size]
+
+
+def evaluate_env_model(model: EnvModel, data: Transitions, idx: np.ndarray, rng: np.random.Generator,
+                       batch: int = 256) -> dict[str, float]:
+    """Mean L1 of the predicted new frame on `idx`, beside the copy baseline (s_t+1's new frame
+    = s_t's last frame) and the same model fed other actions (does it use the action?)."""
+    model.eval()
+    sums = {"l1": 0.0, "copy": 0.0, "shuffled": 0.0, "sensitivity": 0.0}
+    n_actions = model.arch["n_actions"]
+    with torch.no_grad():
+        for b in _batches(idx, batch):
+            obs = torch.from_numpy(data.obs[b])
+            act = torch.from_numpy(data.action[b])
+            true = to_unit(torch.from_numpy(data.next_obs[b][:, -1:]))
+            pred = model.new_frame(obs, act)
+            other = (act + torch.from_numpy(rng.integers(1, n_actions, len(b)))) % n_actions
+            pred_other = model.new_frame(obs, other)
+            sums["l1"] += float((pred - true).abs().mean((1, 2, 3)).sum())
+            sums["copy"] += float((to_unit(obs[:, -1:]) - true).abs().mean((1, 2, 3)).sum())
+            sums["shuffled"] += float((pred_other - true).abs().mean((1, 2, 3)).sum())
+            sums["sensitivity"] += float((pred_other - pred).abs().mean((1, 2, 3)).sum())
+    return {k: v / len(idx) for k, v in sums.items()}
+
+
+def train_env_model(data: Transitions, n_actions: int, cfg: EnvModelSettings, device: torch.device,
+                    seed: int) -> tuple[EnvModel, dict[str, Any]]:
+    """Fit F on the training split with Adam and L1 on the new frame; measure on the held-out split."""
+    rng = np.random.default_rng(seed)
+    torch.manual_seed(seed)
+    train_idx, val_idx = split_indices(len(data.action), cfg.val_fraction, rng)
+    model = EnvModel(n_actions, cfg.filters, cfg.blocks).to(device)
+    init_weights(model)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    total = cfg.epochs * max(1, len(train_idx) // cfg.batch_size)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda i: 1.0 - i / max(1, total))
+    history = []
+    for epoch in range(cfg.epochs):
+        model.train()
+        perm = rng.permutation(train_idx)
+        running, count = 0.0, 0
+        for b in _batches(perm, cfg.batch_size):
+            if len(b) < 2:
+                continue
+            b = np.sort(b)  # zarr-free numpy arrays, but sorted reads stay cache friendly
+            obs = torch.from_numpy(data.obs[b]).to(device)
+            act = torch.from_numpy(data.action[b]).to(device)
+            true = to_unit(torch.from_numpy(data.next_obs[b][:, -1:]).to(device))
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+                pred = model.new_frame(obs, act)
+            loss = (pred.float() - true).abs().mean()
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            running, count = running + float(loss.detach()) * len(b), count + len(b)
+        val = evaluate_env_model(model, data, val_idx, rng)
+        history.append({"epoch": epoch + 1, "train_l1": running / max(1, count), "val_l1": val["l1"]})
+    final = evaluate_env_model(model, data, val_idx, rng)
+    metrics = {
+        "val_l1": final["l1"],
+        "copy_baseline_val_l1": final["copy"],
+        "val_l1_other_action": final["shuffled"],
+        "action_sensitivity_l1": final["sensitivity"],
+        "improvement_over_copy": 1.0 - final["l1"] / max(final["copy"], 1e-12),
+        "train_transitions": len(train_idx),
+        "val_transitions": len(val_idx),
+        "history": history,
+    }
+    return model.eval(), metrics
+
+
+def save_env_model(path: str | Path, model: EnvModel, meta: dict[str, Any]) -> None:
+    save_module(path, _FORMAT, model, meta)
+
+
+def load_env_model(path: str | Path, device: torch.device | str = "cpu") -> EnvModel:
+    return load_module(path, _FORMAT, EnvModel, "train_env_model", device)[0]

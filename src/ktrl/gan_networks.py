@@ -1,0 +1,154 @@
+"""Networks of the correspondence learner and the environment model.
+
+All take and give frame stacks as float32 in [0, 1] (the value range shared with the Q-network):
+    RotationGenerator   (B,C,H,W) -> (B,C,H,W)   one learnable angle, a spatial-transformer layer
+    ResnetGenerator     (B,C,H,W) -> (B,C',H,W)  the CycleGAN ResNet generator, optionally fed a
+                                                 one-hot action at one residual block (F_S)
+    PatchDiscriminator  (B,C,H,W) -> (B,1,h,w)   PatchGAN logits, one per image patch
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+class RotationGenerator(nn.Module):
+    """Rotates every frame of a stack by one learnable angle about the frame's centre.
+
+    The angle starts at `init_degrees` (0 by default: the identity, no knowledge of the target).
+    Sampling is bilinear and the area rotated in from outside the frame is black, so gradients
+    reach the angle through the image.
+    """
+
+    def __init__(self, init_degrees: float = 0.0):
+        super().__init__()
+        self.angle = nn.Parameter(torch.tensor(math.radians(init_degrees)))
+
+    @property
+    def degrees(self) -> float:
+        """The angle in (-180, 180]."""
+        d = math.degrees(float(self.angle.detach())) % 360.0
+        return d - 360.0 if d > 180.0 else d
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        c, s = torch.cos(self.angle), torch.sin(self.angle)
+        zero = torch.zeros_like(c)
+        theta = torch.stack([torch.stack([c, -s, zero]), torch.stack([s, c, zero])])
+        theta = theta.to(x.dtype).expand(x.shape[0], 2, 3)
+        grid = F.affine_grid(theta, list(x.shape), align_corners=False)
+        return F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+
+
+def _norm(kind: str, c: int) -> nn.Module:
+    return nn.InstanceNorm2d(c, affine=True) if kind == "instance" else nn.BatchNorm2d(c)
+
+
+class _ResBlock(nn.Module):
+    def __init__(self, c: int, norm: str, extra_in: int = 0):
+        super().__init__()
+        self.body = nn.Sequential(
+            nn.ReflectionPad2d(1), nn.Conv2d(c + extra_in, c, 3), _norm(norm, c), nn.ReLU(True),
+            nn.ReflectionPad2d(1), nn.Conv2d(c, c, 3), _norm(norm, c))
+
+    def forward(self, x: torch.Tensor, extra: torch.Tensor | None = None) -> torch.Tensor:
+        inp = x if extra is None else torch.cat([x, extra], 1)
+        return x + self.body(inp)
+
+
+class ResnetGenerator(nn.Module):
+    """c7s1-f, d2f, d4f, R4f x blocks, u2f, uf, c7s1-out, then (if `squash`) a sigmoid to [0, 1].
+
+    The paper's setting is filters=64, blocks=9 (about 10.8 GFLOP per 4x84x84 frame stack);
+    3 blocks of 16 filters fit a CPU. With `n_actions` > 0 the residual block `action_block`
+    also receives the one-hot action as constant planes (the paper's environment model F).
+    """
+
+    def __init__(self, in_channels: int = 4, out_channels: int = 4, filters: int = 16,
+                 blocks: int = 3, norm: str = "instance", n_actions: int = 0, action_block: int = -1,
+                 squash: bool = True):
+        super().__init__()
+        self.arch = {"in_channels": in_channels, "out_channels": out_channels, "filters": filters,
+                     "blocks": blocks, "norm": norm, "n_actions": n_actions, "action_block": action_block,
+                     "squash": squash}
+        self.squash = squash
+        f = filters
+        self.n_actions = n_actions
+        self.action_block = action_block % blocks if n_actions else -1
+        self.down = nn.Sequential(
+            nn.ReflectionPad2d(3), nn.Conv2d(in_channels, f, 7), _norm(norm, f), nn.ReLU(True),
+            nn.Conv2d(f, 2 * f, 3, stride=2, padding=1), _norm(norm, 2 * f), nn.ReLU(True),
+            nn.Conv2d(2 * f, 4 * f, 3, stride=2, padding=1), _norm(norm, 4 * f), nn.ReLU(True))
+        self.blocks = nn.ModuleList(
+            _ResBlock(4 * f, norm, n_actions if i == self.action_block else 0) for i in range(blocks))
+        self.up = nn.Sequential(
+            nn.ConvTranspose2d(4 * f, 2 * f, 3, stride=2, padding=1, output_padding=1),
+            _norm(norm, 2 * f), nn.ReLU(True),
+            nn.ConvTranspose2d(2 * f, f, 3, stride=2, padding=1, output_padding=1),
+            _norm(norm, f), nn.ReLU(True),
+            nn.ReflectionPad2d(3), nn.Conv2d(f, out_channels, 7))
+
+    def forward(self, x: torch.Tensor, action: torch.Tensor | None = None) -> torch.Tensor:
+        h = self.down(x)
+        planes = None
+        if self.n_actions:
+            if action is None:
+                raise ValueError("this generator needs an action")
+            onehot = F.one_hot(action.long(), self.n_actions).to(h.dtype)
+            planes = onehot[:, :, None, None].expand(-1, -1, *h.shape[2:])
+        for i, block in enumerate(self.blocks):
+            h = block(h, planes if i == self.action_block else None)
+        out = self.up(h)
+        # The decoder's padding makes 84 -> 21 -> 84 exact; other sizes are cropped back.
+        out = out[..., : x.shape[-2], : x.shape[-1]]
+        return torch.sigmoid(out) if self.squash else out
+
+
+class ResnetRotationGenerator(nn.Module):
+    """A ResNet generator followed by the rotation layer."""
+
+    def __init__(self, channels: int = 4, filters: int = 16, blocks: int = 3, norm: str = "instance"):
+        super().__init__()
+        self.resnet = ResnetGenerator(channels, channels, filters, blocks, norm)
+        self.rotation = RotationGenerator()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.rotation(self.resnet(x))
+
+
+class PatchDiscriminator(nn.Module):
+    """PatchGAN: C(f), C(2f), ..., 4x4 convs with LeakyReLU(0.2), then a 1-channel conv.
+
+    (B,C,84,84) float32 in [0,1] -> (B,1,h,w) logits. The paper's setting is filters=64, layers=3
+    (C64-C128-C256-C512).
+    """
+
+    def __init__(self, in_channels: int = 4, filters: int = 32, layers: int = 3, norm: str = "instance"):
+        super().__init__()
+        mods: list[nn.Module] = [nn.Conv2d(in_channels, filters, 4, 2, 1), nn.LeakyReLU(0.2, True)]
+        c = filters
+        for i in range(1, layers + 1):
+            nc = filters * min(2 ** i, 8)
+            stride = 2 if i < layers else 1
+            mods += [nn.Conv2d(c, nc, 4, stride, 1), _norm(norm, nc), nn.LeakyReLU(0.2, True)]
+            c = nc
+        mods.append(nn.Conv2d(c, 1, 4, 1, 1))
+        self.net = nn.Sequential(*mods)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x * 2.0 - 1.0)
+
+
+def init_weights(module: nn.Module, std: float = 0.02) -> None:
+    """N(0, 0.02) for conv weights, N(1, 0.02) for norm scales (CycleGAN's and the paper's)."""
+    for m in module.modules():
+        if isinstance(m, (nn.Conv2d, nn.ConvTranspose2d, nn.Linear)):
+            nn.init.normal_(m.weight, 0.0, std)
+            if m.bias is not None:
+                nn.init.zeros_(m.bias)
+        elif isinstance(m, (nn.BatchNorm2d, nn.InstanceNorm2d)) and m.weight is not None:
+            nn.init.normal_(m.weight, 1.0, std)
+            nn.init.zeros_(m.bias)

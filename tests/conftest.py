@@ -1,0 +1,64 @@
+"""Shared fixtures: tiny params for real Pong, and a temporary git+DVC copy of the repository."""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+SKIP = {".git", ".checkpoints", "models", "data", "metrics", ".pytest_cache", ".ruff_cache",
+        "__pycache__", "dvc.lock", ".venv"}
+
+
+def tiny_params() -> dict:
+    """The default params with sizes cut down so that a whole stage runs in seconds."""
+    p = yaml.safe_load((ROOT / "params.yaml").read_text())
+    p = copy.deepcopy(p)
+    p["device"] = "cpu"
+    p["source"].update(total_steps=1024, eval_games=20, eval_envs=20, curve_every=256,
+                       checkpoint_seconds=0.001)
+    p["source"]["pqn"].update(num_envs=8, rollout_steps=16, minibatches=2)
+    p["source"]["dqn"].update(replay_size=1000, learning_starts=200, eps_decay_steps=500)
+    p["memory"].update(transitions=200, num_envs=4, chunk_transitions=100)
+    return p
+
+
+def run(cmd: list[str], cwd: Path, check: bool = True, timeout: float = 600) -> subprocess.CompletedProcess:
+    env = {**os.environ, "DVC_NO_ANALYTICS": "1", "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, env=env, timeout=timeout)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
+def _ignore(directory: str, names: list[str]) -> set[str]:
+    skip = set(SKIP) & set(names)
+    if Path(directory).name == ".dvc":
+        skip |= {"cache", "tmp"} & set(names)
+    return skip | {n for n in names if ".tmp-" in n}
+
+
+@pytest.fixture
+def repo(tmp_path: Path) -> Path:
+    """A fresh copy of the project as its own git repo, on tiny params, committed."""
+    dst = tmp_path / "repo"
+    shutil.copytree(ROOT, dst, ignore=_ignore)
+    (dst / "params.yaml").write_text(yaml.safe_dump(tiny_params(), sort_keys=False))
+    run(["git", "init", "-q"], dst)
+    run(["git", "config", "user.name", "test"], dst)
+    run(["git", "config", "user.email", "test@example.com"], dst)
+    run(["dvc", "config", "core.analytics", "false"], dst)
+    run(["git", "add", "-A"], dst)
+    run(["git", "commit", "-qm", "tiny"], dst)
+    return dst
+
+
+def read_json(path: Path) -> dict:
+    return json.loads(path.read_text())

@@ -1,0 +1,97 @@
+import copy
+
+import pytest
+import yaml
+from conftest import ROOT
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ktrl.config import ConfigError, Params, load_params, parse
+
+DEFAULT = yaml.safe_load((ROOT / "params.yaml").read_text())
+
+
+def _parse(data):
+    return parse(Params, data, "params.yaml: ")
+
+
+def _with(path: str, value):
+    data = copy.deepcopy(DEFAULT)
+    *parents, leaf = path.split(".")
+    node = data
+    for key in parents:
+        node = node[key]
+    if value is _DELETE:
+        del node[leaf]
+    else:
+        node[leaf] = value
+    return data
+
+
+_DELETE = object()
+
+
+def test_default_params_load_into_frozen_configs():
+    params = load_params(ROOT / "params.yaml")
+    assert params.source.pqn.num_envs == DEFAULT["source"]["pqn"]["num_envs"]
+    with pytest.raises(AttributeError):
+        params.source.total_steps = 1  # frozen
+
+
+@pytest.mark.parametrize(("path", "value", "message"), [
+    ("source.total_steps", 0, r"source\.total_steps: must be >= 1, got 0"),
+    ("source.pqn.lr", -1.0, r"source\.pqn\.lr: must be > 0.0, got -1.0"),
+    ("source.algo", "ppo", r"source\.algo: must be one of pqn, dqn, got 'ppo'"),
+    ("source.eval_games", 5, r"source\.eval_games: must be >= 20"),
+    ("source.eval_epsilon", 0.05, r"source\.eval_epsilon: must be <= 0.01"),
+    ("source.layer_norm", "yes", r"source\.layer_norm: must be true or false"),
+    ("memory.transitions", 1.5, r"memory\.transitions: must be an integer, got 1.5"),
+    ("target.transform", "rot45", r"target\.transform: must be one of identity, rot90"),
+    ("device", "tpu", r"device: must be one of auto, cpu, cuda"),
+    ("lambda_q", -1, r"lambda_q: must be >= 0.0"),
+    ("source.pqn.typo", 3, r"source\.pqn\.typo: unknown key"),
+    ("lambda_qq", 1, r"params\.yaml: lambda_qq: unknown key"),
+    ("source.pqn.gamma", _DELETE, r"source\.pqn\.gamma: missing key"),
+    ("env", "pong", r"env: must be a mapping"),
+])
+def test_bad_values_are_refused_by_name(path, value, message):
+    with pytest.raises(ConfigError, match=message):
+        _parse(_with(path, value))
+
+
+def test_int_accepted_for_float_but_bool_not_for_int():
+    assert _parse(_with("source.pqn.lr", 1)).source.pqn.lr == 1.0
+    with pytest.raises(ConfigError, match="must be an integer"):
+        _parse(_with("seed", True))
+
+
+def test_bad_files(tmp_path):
+    with pytest.raises(ConfigError, match="file not found"):
+        load_params(tmp_path / "nope.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("seed: [1,\n")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_params(bad)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(min_value=-10**6, max_value=10**6))
+def test_property_total_steps(value):
+    data = _with("source.total_steps", value)
+    if value >= 1:
+        assert _parse(data).source.total_steps == value
+    else:
+        with pytest.raises(ConfigError, match="source.total_steps"):
+            _parse(data)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=3), st.none()))
+def test_property_epsilon(value):
+    data = _with("memory.source_epsilon", value)
+    ok = isinstance(value, float) and 0.0 <= value <= 1.0
+    if ok:
+        assert _parse(data).memory.source_epsilon == value
+    else:
+        with pytest.raises(ConfigError, match="memory.source_epsilon"):
+            _parse(data)

@@ -1,0 +1,37 @@
+import pytest
+import torch
+
+from ktrl.errors import KtError
+from ktrl.modelio import load_qnetwork, save_qnetwork
+from ktrl.networks import QNetwork
+
+
+def test_round_trip_in_eval_mode(tmp_path):
+    net = QNetwork(6, 0.25, True)
+    save_qnetwork(tmp_path / "q.pt", net, {"eval_mean_reward": 1.0})
+    loaded, meta = load_qnetwork(tmp_path / "q.pt")
+    x = torch.rand(2, 4, 84, 84)
+    torch.testing.assert_close(loaded(x), net.eval()(x))
+    assert not loaded.training and meta["eval_mean_reward"] == 1.0
+
+
+def test_missing_truncated_and_foreign_files_are_named(tmp_path):
+    with pytest.raises(KtError, match="model file not found"):
+        load_qnetwork(tmp_path / "none.pt")
+    save_qnetwork(tmp_path / "q.pt", QNetwork(6, 0.25), {})
+    data = (tmp_path / "q.pt").read_bytes()
+    (tmp_path / "cut.pt").write_bytes(data[: len(data) // 2])
+    with pytest.raises(KtError, match="cut.pt: not a readable model file"):
+        load_qnetwork(tmp_path / "cut.pt")
+    torch.save({"format": "other"}, tmp_path / "other.pt")
+    with pytest.raises(KtError, match="other.pt: not a ktrl.qnetwork/1 file"):
+        load_qnetwork(tmp_path / "other.pt")
+
+
+def test_weights_of_another_architecture_are_refused(tmp_path):
+    save_qnetwork(tmp_path / "q.pt", QNetwork(6, 0.25), {})
+    state = torch.load(tmp_path / "q.pt", weights_only=True)
+    state["arch"]["width"] = 0.5
+    torch.save(state, tmp_path / "q.pt")
+    with pytest.raises(KtError, match="weights do not fit the recorded architecture"):
+        load_qnetwork(tmp_path / "q.pt")

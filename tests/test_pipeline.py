@@ -1,0 +1,112 @@
+"""End to end: real DVC runs of the pipeline in a temporary copy of the repository, real Pong."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import yaml
+from conftest import read_json, run
+
+from ktrl.memory import read_memory
+
+STAGES_1_2 = ["train_source", "collect_source_memory", "collect_target_memory"]
+
+
+def _ran(stdout: str) -> list[str]:
+    return [line.split("'")[1] for line in stdout.splitlines() if line.startswith("Running stage")]
+
+
+def test_repro_then_noop_then_lambda_experiment(repo: Path):
+    first = run(["dvc", "repro"] + STAGES_1_2, repo)
+    assert sorted(_ran(first.stdout)) == sorted(STAGES_1_2)
+    source = read_json(repo / "metrics/source.json")
+    for key in ("eval_mean_reward", "eval_games", "env_steps", "wall_seconds", "algo"):
+        assert key in source
+    assert source["eval_games"] == 20 and source["env_steps"] >= 1024 and source["algo"] == "pqn"
+    src, src_attrs = read_memory(repo / "data/memories/source.zarr")
+    tgt, tgt_attrs = read_memory(repo / "data/memories/target.zarr")
+    assert len(src.action) == len(tgt.action) == 200
+    assert src_attrs["policy"] == "q_source_epsilon_greedy" and tgt_attrs["policy"] == "uniform_random"
+    assert tgt_attrs["transform"] == "rot90" and src_attrs["transform"] == "identity"
+    mem = {**read_json(repo / "metrics/source_memory.json"), **read_json(repo / "metrics/target_memory.json")}
+    assert mem["source_transitions"] == mem["target_transitions"] == 200
+    assert 0 < mem["source_bytes"] < 100e6 and 0 < mem["target_bytes"] < 100e6
+    curve = (repo / "metrics/plots/source_curve.csv").read_text().splitlines()
+    assert curve[0].startswith("step,") and len(curve) == 1 + 4
+
+    second = run(["dvc", "repro"] + STAGES_1_2, repo)
+    assert _ran(second.stdout) == []
+
+    run(["git", "add", "-A"], repo)
+    run(["git", "commit", "-qm", "run"], repo)
+    exp = run(["dvc", "exp", "run", "-S", "lambda_q=1"] + STAGES_1_2, repo)
+    assert _ran(exp.stdout) == []
+
+    # The target memory does not depend on Q_S: changing the source agent does not recollect it.
+    params = yaml.safe_load((repo / "params.yaml").read_text())
+    params["source"]["pqn"]["lr"] = 0.0005
+    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    third = run(["dvc", "repro"] + STAGES_1_2, repo)
+    assert sorted(_ran(third.stdout)) == ["collect_source_memory", "train_source"]
+
+
+def test_killed_training_resumes_from_its_checkpoint(repo: Path):
+    params = yaml.safe_load((repo / "params.yaml").read_text())
+    params["source"]["total_steps"] = 6144
+    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    cmd = [sys.executable, "stages/train_source.py", "--model", "models/q_source.pt",
+           "--metrics", "metrics/source.json", "--curve", "metrics/plots/source_curve.csv"]
+    proc = subprocess.Popen(cmd, cwd=repo, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env={**os.environ, "DVC_NO_ANALYTICS": "1"}, start_new_session=True)
+    deadline = time.time() + 300
+    state = None
+    while time.time() < deadline and proc.poll() is None:
+        states = list((repo / ".checkpoints").glob("train_source-*/state.pt"))
+        if states:
+            time.sleep(1.0)
+            state = states[0]
+            break
+        time.sleep(0.2)
+    assert state is not None, "no checkpoint appeared"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (repo / "metrics/source.json").exists()  # nothing half-written
+    out = run(["dvc", "repro", "train_source"], repo)
+    resumed = [line for line in out.stderr.splitlines() + out.stdout.splitlines() if "resuming" in line]
+    assert resumed, out.stderr
+    step = int(resumed[0].split("step ")[1].split()[0])
+    assert 0 < step < 6144
+    assert read_json(repo / "metrics/source.json")["env_steps"] == 6144
+    assert not list((repo / ".checkpoints").glob("train_source-*"))  # cleared once outputs exist
+
+
+def test_bad_input_one_line_nonzero_no_output(repo: Path):
+    params = yaml.safe_load((repo / "params.yaml").read_text())
+    params["env"]["game"] = "pongg"
+    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    cmd = [sys.executable, "stages/train_source.py", "--model", "models/q.pt", "--metrics",
+           "metrics/s.json", "--curve", "metrics/c.csv"]
+    out = run(cmd, repo, check=False)
+    assert out.returncode == 2
+    assert out.stderr.strip().splitlines()[-1].startswith("error: env.game: unknown ALE game 'pongg'")
+    assert not (repo / "models").exists() and not (repo / "metrics").exists()
+
+    params["env"]["game"] = "pong"
+    params["memory"]["transitions"] = 0
+    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    out = run([sys.executable, "stages/collect_memory.py", "--role", "target", "--out", "data/t.zarr",
+               "--metrics", "metrics/t.json"], repo, check=False)
+    assert out.returncode == 2 and "memory.transitions: must be >= 1, got 0" in out.stderr
+    assert not (repo / "data" / "t.zarr").exists()
+
+    params["memory"]["transitions"] = 10
+    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    out = run([sys.executable, "stages/collect_memory.py", "--role", "source", "--model", "models/none.pt",
+               "--out", "data/s.zarr", "--metrics", "metrics/s.json"], repo, check=False)
+    assert out.returncode == 2 and "models/none.pt: model file not found" in out.stderr
+    assert not (repo / "data" / "s.zarr").exists()
