@@ -82,3 +82,83 @@ stages:
     metrics:
       - metrics/target_memory.json:
           cache: false
+
+  train_env_model:
+    cmd: >-
+      python stages/train_env_model.py
+      --memory data/memories/source.zarr
+      --model models/env_model.pt
+      --metrics metrics/env_model.json
+      --strip metrics/figures/env_model_strip.png
+    deps:
+      - stages/train_env_model.py
+      - src/ktrl/env_model.py
+      - src/ktrl/gan_networks.py
+      - src/ktrl/memory.py
+      - data/memories/source.zarr
+    params:
+      - seed
+      - device
+      - env_model
+    outs:
+      - models/env_model.pt
+    metrics:
+      - metrics/env_model.json:
+          cache: false
+    plots:
+      - metrics/figures/env_model_strip.png:
+          cache: false
+
+  learn_correspondence:
+    cmd: >-
+      python stages/learn_correspondence.py
+      --q-source models/q_source.pt
+      --env-model models/env_model.pt
+      --source-memory data/memories/source.zarr
+      --target-memory data/memories/target.zarr
+      --model models/g_target.pt
+      --metrics metrics/correspondence.json
+      --eval-curve metrics/plots/correspondence_eval.csv
+      --loss-curve metrics/plots/correspondence_losses.csv
+      --strips metrics/figures/correspondence_strips
+    deps:
+      - stages/learn_correspondence.py
+      - src/ktrl/correspondence.py
+      - src/ktrl/gan_losses.py
+      - src/ktrl/gan_networks.py
+      - src/ktrl/image_pool.py
+      - src/ktrl/env_model.py
+      - src/ktrl/networks.py
+      - src/ktrl/envs.py
+      - src/ktrl/play.py
+      - models/q_source.pt
+      - models/env_model.pt
+      - data/memories/source.zarr
+      - data/memories/target.zarr
+    params:
+      - seed
+      - device
+      - lambda_cyc
+      - lambda_q
+      - lambda_m
+      - env
+      - target
+      - correspondence
+    outs:
+      - models/g_target.pt
+    metrics:
+      - metrics/correspondence.json:
+          cache: false
+    plots:
+      - metrics/plots/correspondence_eval.csv:
+          cache: false
+          x: step
+          y: eval_reward
+          title: "learn_correspondence: mean score of Q_S(G_T(s)) on the target task"
+      - metrics/plots/correspondence_losses.csv:
+          cache: false
+          x: step
+          y: [gan, cyc, q, m, d]
+          title: "learn_correspondence: loss terms (unweighted)"
+      - metrics/figures/correspondence_strips:
+          cache: false

@@ -27,6 +27,10 @@ def tiny_params() -> dict:
     p["source"]["pqn"].update(num_envs=8, rollout_steps=16, minibatches=2)
     p["source"]["dqn"].update(replay_size=1000, learning_starts=200, eps_decay_steps=500)
     p["memory"].update(transitions=200, num_envs=4, chunk_transitions=100)
+    p["env_model"].update(filters=4, blocks=2, epochs=1, batch_size=16)
+    p["correspondence"].update(filters=4, blocks=1, disc_filters=4, disc_layers=2, steps=6, batch_size=4,
+                               eval_every=3, eval_games=2, eval_envs=2, log_every=2, pool_size=4,
+                               checkpoint_seconds=0.001)
     return p
 
 

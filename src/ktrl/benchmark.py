@@ -1,7 +1,8 @@
 """Throughput benchmark: `python -m ktrl.benchmark [--params params.yaml] [--seconds 20]`.
 
-Prints, for the params' environment and network, the environment-only ceiling (random actions,
-no network) and the agent steps/s of each learning algorithm while it learns, in one run.
+Prints, for the params' environment and networks, the environment-only ceiling (random actions,
+no network), the agent steps/s of each learning algorithm while it learns, in one run, and the
+updates/s of the correspondence learner for each generator.
 """
 
 from __future__ import annotations
@@ -58,6 +59,42 @@ def learning_steps_per_second(params: Params, algo: str, seconds: float) -> floa
         return steps / timed(steps)
 
 
+def correspondence_steps_per_second(params: Params, generator: str, seconds: float) -> float:
+    """Updates/s of the correspondence learner (G and D steps, no evaluation) at the params'
+    sizes, on random frames: the cost does not depend on what the frames show."""
+    from ktrl.correspondence import make_models, make_optimizers, sample_batch, update
+    from ktrl.env_model import EnvModel
+    from ktrl.image_pool import ImagePool
+    from ktrl.networks import QNetwork
+    from ktrl.play import Transitions
+
+    cfg = dataclasses.replace(params.correspondence, generator=generator)
+    device = torch.device("cpu")
+    rng = np.random.default_rng(0)
+    n = 256
+    obs = rng.integers(0, 256, (n, 4, 84, 84), dtype=np.uint8)
+    mem = Transitions(obs, rng.integers(0, 6, n), np.zeros(n, np.float32), obs, np.zeros(n, bool),
+                      np.zeros(n, bool))
+    q_net = QNetwork(6, params.source.width, params.source.layer_norm).eval().requires_grad_(False)
+    f = EnvModel(6, params.env_model.filters, params.env_model.blocks).eval().requires_grad_(False)
+    models = make_models(cfg, device)
+    opts = make_optimizers(models, cfg)
+    pools = (ImagePool(cfg.pool_size, rng), ImagePool(cfg.pool_size, rng))
+    weights = {"gan": 1.0, "cyc": params.lambda_cyc, "q": params.lambda_q, "m": params.lambda_m}
+
+    def one() -> None:
+        update(models, opts, pools, sample_batch(mem, mem, cfg.batch_size, rng, device), q_net, f,
+               weights, cfg)
+
+    for _ in range(2):
+        one()
+    steps, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        one()
+        steps += 1
+    return steps / (time.perf_counter() - start)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--params", default="params.yaml")
@@ -75,6 +112,12 @@ def main() -> None:
           f"{learning_steps_per_second(params, 'pqn', args.seconds):8.0f} agent steps/s")
     print(f"dqn learning (1 env, update every {cfg.dqn.train_every})  : "
           f"{learning_steps_per_second(params, 'dqn', args.seconds):8.0f} agent steps/s")
+    c = params.correspondence
+    print(f"correspondence, batch {c.batch_size}, ResNet {c.filters}x{c.blocks}, "
+          f"PatchGAN {c.disc_filters}x{c.disc_layers}:")
+    for generator in ("rotation", "resnet", "resnet_rotation"):
+        rate = correspondence_steps_per_second(params, generator, args.seconds / 2)
+        print(f"  {generator:16s}: {rate:8.2f} updates/s")
 
 
 if __name__ == "__main__":

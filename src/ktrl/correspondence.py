@@ -12,6 +12,7 @@ import copy
 import math
 import sys
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -30,6 +31,8 @@ from ktrl.gan_networks import (
     init_weights,
 )
 from ktrl.image_pool import ImagePool
+from ktrl.images import frames_grid
+from ktrl.modelio import load_module, save_module
 from ktrl.networks import QNetwork, to_unit
 from ktrl.play import Transitions, play_games
 from ktrl.progress import LearningLog
@@ -37,17 +40,35 @@ from ktrl.progress import LearningLog
 TERMS = ("gan", "cyc", "q", "m")
 
 
-def make_generator(cfg: CorrespondenceConfig) -> nn.Module:
-    """A generator of the configured kind; nothing in it is set from the target transform."""
-    if cfg.generator == "rotation":
-        return RotationGenerator()
-    if cfg.generator == "resnet":
-        g = ResnetGenerator(4, 4, cfg.filters, cfg.blocks)
+def build_generator(kind: str, filters: int, blocks: int) -> nn.Module:
+    """A generator of the given kind; nothing in it is set from the target transform."""
+    if kind == "rotation":
+        g: nn.Module = RotationGenerator()
+    elif kind == "resnet":
+        g = ResnetGenerator(4, 4, filters, blocks)
         init_weights(g)
-        return g
-    g = ResnetRotationGenerator(4, cfg.filters, cfg.blocks)
-    init_weights(g.resnet)
+    elif kind == "resnet_rotation":
+        g = ResnetRotationGenerator(4, filters, blocks)
+        init_weights(g.resnet)
+    else:
+        raise ValueError(f"unknown generator {kind!r}")
+    g.arch = {"kind": kind, "filters": filters, "blocks": blocks}
     return g
+
+
+def make_generator(cfg: CorrespondenceConfig) -> nn.Module:
+    return build_generator(cfg.generator, cfg.filters, cfg.blocks)
+
+
+G_FORMAT = "ktrl.generator/1"
+
+
+def save_generator(path: str | Path, g_t: nn.Module, cfg: CorrespondenceConfig, meta: dict[str, Any]) -> None:
+    save_module(path, G_FORMAT, g_t, meta)
+
+
+def load_generator(path: str | Path, device: torch.device | str = "cpu") -> nn.Module:
+    return load_module(path, G_FORMAT, build_generator, "learn_correspondence", device)[0]
 
 
 def rotation_of(g: nn.Module) -> RotationGenerator | None:
@@ -197,15 +218,18 @@ class CorrespondenceOutcome:
 
 
 def strip_image(g_t: nn.Module, frames_t: torch.Tensor) -> np.ndarray:
-    """Target frames (top) above their mapped frames (bottom), newest frame of each stack, uint8."""
+    """Target frames (top row) above their mapped frames G_T(s) (bottom row), newest frame of
+    each stack, as one uint8 image."""
     was_training = g_t.training
     g_t.eval()
     with torch.no_grad():
         mapped = g_t(frames_t)
     g_t.train(was_training)
-    top = torch.cat(list(frames_t[:, -1]), dim=1)
-    bottom = torch.cat(list(mapped[:, -1].float()), dim=1)
-    return (torch.cat([top, bottom], dim=0).clamp(0, 1) * 255).round().byte().cpu().numpy()
+
+    def row(x: torch.Tensor) -> np.ndarray:
+        return (x[:, -1].float().clamp(0, 1) * 255).round().byte().cpu().numpy()
+
+    return frames_grid([row(frames_t), row(mapped)])
 
 
 def learn_correspondence(params: Params, q_net: QNetwork, env_model: nn.Module, mem_s: Transitions,

@@ -4,6 +4,9 @@ F predicts only the newest frame and shifts the stack: the first three frames of
 last three of s_t, exactly, so spending capacity on them would be waste. The new frame is the last
 frame of s_t plus a learned change, squashed into [0, 1], which makes "nothing moved" the easy
 default that the network improves on. Frames are float32 in [0, 1], as everywhere.
+
+F uses BatchNorm, as the paper: the action enters as constant planes, and instance norm would
+subtract exactly that per-channel constant again, leaving F blind to the action.
 """
 
 from __future__ import annotations
@@ -27,11 +30,19 @@ _FORMAT = "ktrl.env_model/1"
 class EnvModel(nn.Module):
     """(B,4,84,84) float32 in [0,1] or uint8, (B,) int actions -> (B,4,84,84) float32 in [0,1]."""
 
-    def __init__(self, n_actions: int, filters: int = 16, blocks: int = 4, norm: str = "instance"):
+    def __init__(self, n_actions: int, filters: int = 16, blocks: int = 4, norm: str = "batch"):
         super().__init__()
         self.arch = {"n_actions": n_actions, "filters": filters, "blocks": blocks, "norm": norm}
         self.net = ResnetGenerator(4, 1, filters, blocks, norm, n_actions=n_actions,
                                    action_block=blocks // 2, squash=False)
+
+    def reset_parameters(self) -> None:
+        """N(0, 0.02) weights, and a zero last layer: F starts as the copy baseline and learns
+        the changes (a random last layer would start it far worse than copying)."""
+        init_weights(self)
+        last = self.net.up[-1]
+        nn.init.zeros_(last.weight)
+        nn.init.zeros_(last.bias)
 
     def new_frame(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """(B,4,H,W), (B,) -> (B,1,H,W): the predicted newest frame of s_t+1."""
@@ -97,7 +108,7 @@ def train_env_model(data: Transitions, n_actions: int, cfg: EnvModelSettings, de
     torch.manual_seed(seed)
     train_idx, val_idx = split_indices(len(data.action), cfg.val_fraction, rng)
     model = EnvModel(n_actions, cfg.filters, cfg.blocks).to(device)
-    init_weights(model)
+    model.reset_parameters()
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     total = cfg.epochs * max(1, len(train_idx) // cfg.batch_size)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda i: 1.0 - i / max(1, total))

@@ -1,0 +1,52 @@
+"""Stage learn_correspondence: learn G_T with the RL-specific CycleGAN; keep the G_T that plays
+the target task best; write it, its metrics, plot data and image strips."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ktrl.checkpoint import Checkpointer
+from ktrl.cli import run_stage, stage_parser
+from ktrl.config import load_params, section_dict
+from ktrl.correspondence import learn_correspondence, save_generator
+from ktrl.env_model import load_env_model
+from ktrl.images import save_png
+from ktrl.io import atomic_path, write_csv, write_json
+from ktrl.memory import read_memory
+from ktrl.modelio import load_qnetwork
+from ktrl.runtime import resolve_device, seed_everything
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = stage_parser(__doc__)
+    for name in ("q_source", "env_model", "source_memory", "target_memory", "model", "metrics",
+                 "eval_curve", "loss_curve", "strips"):
+        parser.add_argument("--" + name.replace("_", "-"), dest=name, required=True)
+    args = parser.parse_args(argv)
+    params = load_params(args.params)
+    device = resolve_device(params.device)
+    seed_everything(params.seed)
+    q_net, _ = load_qnetwork(args.q_source, device)
+    env_model = load_env_model(args.env_model, device)
+    mem_s, _ = read_memory(args.source_memory, expect={"role": "source"})
+    mem_t, attrs_t = read_memory(args.target_memory,
+                                 expect={"role": "target", "transform": params.target.transform})
+    key = {"seed": params.seed, "lambdas": [params.lambda_cyc, params.lambda_q, params.lambda_m],
+           "env": section_dict(params.env), "target": section_dict(params.target),
+           "correspondence": section_dict(params.correspondence)}
+    deps = [args.q_source, args.env_model, args.source_memory, args.target_memory]
+    ckpt = Checkpointer("learn_correspondence", key, deps)
+    out = learn_correspondence(params, q_net, env_model, mem_s, mem_t, device, ckpt)
+    with atomic_path(args.strips) as tmp:
+        tmp.mkdir()
+        for step, image in out.strips:
+            save_png(Path(tmp) / f"step_{step:06d}.png", image)
+    save_generator(args.model, out.best_g_t, params.correspondence, out.metrics)
+    write_csv(args.eval_curve, out.eval_curve, list(out.eval_curve[0]))
+    write_csv(args.loss_curve, out.loss_curve, list(out.loss_curve[0]))
+    write_json(args.metrics, out.metrics)
+    ckpt.clear()
+
+
+if __name__ == "__main__":
+    run_stage(main)

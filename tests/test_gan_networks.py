@@ -1,0 +1,66 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from ktrl.envs import apply_transform
+from ktrl.gan_networks import PatchDiscriminator, ResnetGenerator, ResnetRotationGenerator, RotationGenerator
+
+
+def test_shapes_and_value_ranges():
+    x = torch.rand(2, 4, 84, 84)
+    for g in (ResnetGenerator(4, 4, 4, 2), ResnetRotationGenerator(4, 4, 1), RotationGenerator()):
+        y = g(x)
+        assert y.shape == x.shape and y.dtype == torch.float32
+        assert float(y.min()) >= 0.0 and float(y.max()) <= 1.0
+    f = ResnetGenerator(4, 1, 4, 3, n_actions=6, action_block=1, squash=False)
+    assert f(x, torch.tensor([0, 5])).shape == (2, 1, 84, 84)
+    d = PatchDiscriminator(4, 8, 3)
+    assert d(x).shape == (2, 1, 8, 8)
+
+
+def test_action_changes_the_output_of_an_action_generator():
+    torch.manual_seed(0)
+    f = ResnetGenerator(4, 1, 4, 3, norm="batch", n_actions=6, action_block=1).eval()
+    x = torch.rand(1, 4, 84, 84)
+    assert not torch.allclose(f(x, torch.tensor([0])), f(x, torch.tensor([3])))
+    # instance norm removes the per-channel constant that constant action planes add: blind
+    blind = ResnetGenerator(4, 1, 4, 3, norm="instance", n_actions=6, action_block=1)
+    torch.testing.assert_close(blind(x, torch.tensor([0])), blind(x, torch.tensor([3])))
+    with pytest.raises(ValueError, match="needs an action"):
+        f(x)
+
+
+def test_rotation_starts_at_identity_and_rotates_exactly_by_quarter_turns():
+    g = RotationGenerator()
+    x = torch.rand(1, 4, 84, 84)
+    torch.testing.assert_close(g(x), x)
+    frames = x.numpy()
+    matches = {}
+    for degrees in (90.0, -90.0):
+        g.angle.data = torch.tensor(math.radians(degrees))
+        y = g(x).detach().numpy()
+        matches[degrees] = [name for name in ("rot90", "rot270")
+                            if np.allclose(y, apply_transform(frames, name), atol=1e-4)]
+    assert sorted(matches[90.0] + matches[-90.0]) == ["rot270", "rot90"]
+
+
+def test_rotation_generator_recovers_a_known_rotation_of_synthetic_frames():
+    """From the identity, gradient descent on L1 finds the angle that undoes a 30 degree turn."""
+    torch.manual_seed(0)
+    # smooth blobs: a loss surface with a wide basin, as real frames give through the GAN
+    base = torch.nn.functional.avg_pool2d(torch.rand(8, 4, 84, 84), 9, 1, 4)
+    base = torch.nn.functional.avg_pool2d(base, 9, 1, 4)
+    truth = RotationGenerator()
+    truth.angle.data = torch.tensor(math.radians(30.0))
+    with torch.no_grad():
+        target = truth(base)
+    g = RotationGenerator()
+    opt = torch.optim.Adam(g.parameters(), lr=0.02)
+    for _ in range(300):
+        loss = (g(base) - target).abs().mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert abs(g.degrees - 30.0) < 1.0
