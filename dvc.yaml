@@ -1,5 +1,11 @@
 # Code deps list the modules a stage's results depend on; pure plumbing (config parsing, CLI,
 # atomic writes) is left out so that adding a later stage's params does not retrain the agent.
+plots:
+  - metrics/plots/correspondence_losses.csv:
+      x: step
+      y: [gan, cyc, q, m, d]
+      title: "learn_correspondence: loss terms (unweighted)"
+
 stages:
   train_source:
     cmd: >-
@@ -157,8 +163,5 @@ stages:
           title: "learn_correspondence: mean score of Q_S(G_T(s)) on the target task"
       - metrics/plots/correspondence_losses.csv:
           cache: false
-          x: step
-          y: [gan, cyc, q, m, d]
-          title: "learn_correspondence: loss terms (unweighted)"
       - metrics/figures/correspondence_strips:
           cache: false
