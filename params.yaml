@@ -61,12 +61,13 @@ target:
   transform: rot90      # identity | rot90 | rot180 | rot270 | hflip | vflip
 
 env_model:
-  filters: 16
-  blocks: 4
-  epochs: 6
+  filters: 8
+  blocks: 3
+  epochs: 10
   batch_size: 32
   lr: 0.001
   val_fraction: 0.1
+  change_weight: 5.0
   bf16: true
 
 correspondence:

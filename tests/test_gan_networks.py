@@ -13,7 +13,7 @@ def test_shapes_and_value_ranges():
     for g in (ResnetGenerator(4, 4, 4, 2), ResnetRotationGenerator(4, 4, 1), RotationGenerator()):
         y = g(x)
         assert y.shape == x.shape and y.dtype == torch.float32
-        assert float(y.min()) >= 0.0 and float(y.max()) <= 1.0
+        assert float(y.detach().min()) >= 0.0 and float(y.detach().max()) <= 1.0
     f = ResnetGenerator(4, 1, 4, 3, n_actions=6, action_block=1, squash=False)
     assert f(x, torch.tensor([0, 5])).shape == (2, 1, 84, 84)
     d = PatchDiscriminator(4, 8, 3)

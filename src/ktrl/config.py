@@ -129,6 +129,7 @@ class EnvModelConfig:
     batch_size: int = field("minibatch size", ge=2)
     lr: float = field("Adam learning rate, linearly decayed to 0", gt=0.0)
     val_fraction: float = field("share of M_S held out for validation", gt=0.0, lt=1.0)
+    change_weight: float = field("extra loss weight of pixels that change between frames", ge=0.0)
     bf16: bool = field("bfloat16 autocast on the CPU")
 
 

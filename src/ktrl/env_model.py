@@ -64,7 +64,22 @@ class EnvModelSettings:
     batch_size: int
     lr: float
     val_fraction: float
+    change_weight: float
     bf16: bool
+
+
+def change_weighted_mse(pred: torch.Tensor, true: torch.Tensor, last: torch.Tensor,
+                        change_weight: float, threshold: float = 0.02) -> torch.Tensor:
+    """mean w (pred - true)^2 with w = 1 + change_weight where the true new frame differs from
+    the last frame by more than `threshold`.
+
+    Only a few pixels change per step (ball, paddles). Plain L1, which seeks the median, learned to
+    predict that nothing moves, and so did plain squared error in as many steps (measured here:
+    no gain on the copy baseline, no dependence on the action); weighting the pixels that move
+    makes the change itself the thing to learn.
+    """
+    w = 1.0 + change_weight * ((true - last).abs() > threshold).float()
+    return (w * (pred - true).pow(2)).mean()
 
 
 def split_indices(n: int, val_fraction: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -103,7 +118,8 @@ def evaluate_env_model(model: EnvModel, data: Transitions, idx: np.ndarray, rng:
 
 def train_env_model(data: Transitions, n_actions: int, cfg: EnvModelSettings, device: torch.device,
                     seed: int) -> tuple[EnvModel, dict[str, Any]]:
-    """Fit F on the training split with Adam and L1 on the new frame; measure on the held-out split."""
+    """Fit F on the training split with Adam and squared error on the new frame; measure L1 on
+    the held-out split."""
     rng = np.random.default_rng(seed)
     torch.manual_seed(seed)
     train_idx, val_idx = split_indices(len(data.action), cfg.val_fraction, rng)
@@ -126,14 +142,14 @@ def train_env_model(data: Transitions, n_actions: int, cfg: EnvModelSettings, de
             true = to_unit(torch.from_numpy(data.next_obs[b][:, -1:]).to(device))
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
                 pred = model.new_frame(obs, act)
-            loss = (pred.float() - true).abs().mean()
+            loss = change_weighted_mse(pred.float(), true, to_unit(obs[:, -1:]), cfg.change_weight)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
             sched.step()
             running, count = running + float(loss.detach()) * len(b), count + len(b)
         val = evaluate_env_model(model, data, val_idx, rng)
-        history.append({"epoch": epoch + 1, "train_l1": running / max(1, count), "val_l1": val["l1"]})
+        history.append({"epoch": epoch + 1, "train_mse": running / max(1, count), "val_l1": val["l1"]})
     final = evaluate_env_model(model, data, val_idx, rng)
     metrics = {
         "val_l1": final["l1"],

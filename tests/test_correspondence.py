@@ -1,0 +1,80 @@
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import tiny_params
+from ktrl.config import Params, parse
+from ktrl.correspondence import make_models, make_optimizers, sample_batch, update
+from ktrl.env_model import EnvModel
+from ktrl.image_pool import ImagePool
+from ktrl.networks import QNetwork
+from ktrl.play import Transitions
+
+
+def _setup(generator: str, lambdas: dict[str, float]):
+    params = parse(Params, tiny_params(), "params.yaml: ")
+    cfg = dataclasses.replace(params.correspondence, generator=generator, bf16=False, pool_size=0)
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    n = 16
+    obs = rng.integers(0, 256, (n, 4, 84, 84), dtype=np.uint8)
+    mem = Transitions(obs, rng.integers(0, 6, n), np.zeros(n, np.float32), np.roll(obs, 1, 0),
+                      np.zeros(n, bool), np.zeros(n, bool))
+    q_net = QNetwork(6, 0.25, True).eval().requires_grad_(False)
+    f = EnvModel(6, 4, 2)
+    f.reset_parameters()
+    torch.nn.init.normal_(f.net.up[-1].weight, 0, 0.02)  # not the copy baseline: a real gradient
+    f.eval().requires_grad_(False)
+    models = make_models(cfg, torch.device("cpu"))
+    opts = make_optimizers(models, cfg)
+    pools = (ImagePool(0, rng), ImagePool(0, rng))
+    batch = sample_batch(mem, mem, 4, rng, torch.device("cpu"))
+    weights = {"gan": 1.0, **lambdas}
+    return models, opts, pools, batch, q_net, f, weights, cfg
+
+
+def _state(module):
+    return {k: v.clone() for k, v in module.state_dict().items()}
+
+
+@pytest.mark.parametrize("generator", ["rotation", "resnet", "resnet_rotation"])
+def test_frozen_networks_stay_frozen_while_generators_learn_through_them(generator):
+    models, opts, pools, batch, q_net, f, weights, cfg = _setup(generator, {"cyc": 1.0, "q": 1.0, "m": 1.0})
+    q_before, f_before, g_before = _state(q_net), _state(f), _state(models.g_t)
+    out = update(models, opts, pools, batch, q_net, f, weights, cfg)
+    assert set(out) == {"gan", "cyc", "q", "m", "total", "d"}
+    for before, module in ((q_before, q_net), (f_before, f)):
+        for k, v in module.state_dict().items():
+            torch.testing.assert_close(v, before[k])
+    assert any(not torch.equal(v, g_before[k]) for k, v in models.g_t.state_dict().items())
+
+
+def _grad_from(term: str, generator: str) -> float:
+    """Gradient norm on G_T's parameters from one term alone (the others weighted 0)."""
+    lambdas = {"cyc": 0.0, "q": 0.0, "m": 0.0}
+    models, opts, pools, batch, q_net, f, weights, cfg = _setup(generator, lambdas)
+    from ktrl.correspondence import generator_terms
+    from ktrl.gan_losses import weighted_sum
+
+    terms, _ = generator_terms(models, batch, q_net, f, cfg.gan_mode)
+    w = {"gan": 0.0, "cyc": 0.0, "q": 0.0, "m": 0.0, term: 1.0}
+    total = weighted_sum(terms, w)
+    models.g_t.zero_grad()
+    total.backward()
+    return sum(float(p.grad.abs().sum()) for p in models.g_t.parameters() if p.grad is not None)
+
+
+@pytest.mark.parametrize("term", ["cyc", "q", "m"])
+def test_each_term_reaches_g_t_and_a_zero_weight_removes_it(term):
+    assert _grad_from(term, "resnet") > 0.0
+    models, opts, pools, batch, q_net, f, weights, cfg = _setup("resnet", {"cyc": 0.0, "q": 0.0, "m": 0.0})
+    from ktrl.correspondence import generator_terms
+    from ktrl.gan_losses import weighted_sum
+
+    terms, _ = generator_terms(models, batch, q_net, f, cfg.gan_mode)
+    total = weighted_sum(terms, {"gan": 0.0, "cyc": 0.0, "q": 0.0, "m": 0.0})
+    models.g_t.zero_grad()
+    total.backward()
+    assert all(p.grad is None or float(p.grad.abs().sum()) == 0.0 for p in models.g_t.parameters())
