@@ -77,7 +77,7 @@ correspondence:
   disc_filters: 32
   disc_layers: 3
   gan_mode: lsgan
-  steps: 3000
+  steps: 1200
   batch_size: 16
   lr: 0.0002
   rotation_lr: 0.01
@@ -85,7 +85,9 @@ correspondence:
   beta2: 0.999
   decay_fraction: 0.5
   pool_size: 50
-  eval_every: 250
+  angle_candidates: 24  # a start every 15 degrees, at a random offset
+  search_batch: 128
+  eval_every: 200
   eval_games: 5
   eval_envs: 5
   log_every: 25

@@ -30,6 +30,7 @@ def tiny_params() -> dict:
     p["env_model"].update(filters=4, blocks=2, epochs=1, batch_size=16)
     p["correspondence"].update(filters=4, blocks=1, disc_filters=4, disc_layers=2, steps=6, batch_size=4,
                                eval_every=3, eval_games=2, eval_envs=2, log_every=2, pool_size=4,
+                               angle_candidates=4, search_batch=4,
                                checkpoint_seconds=0.001)
     return p
 

@@ -3,8 +3,8 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
-
 from conftest import tiny_params
+
 from ktrl.config import Params, parse
 from ktrl.correspondence import make_models, make_optimizers, sample_batch, update
 from ktrl.env_model import EnvModel

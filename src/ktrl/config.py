@@ -153,6 +153,9 @@ class CorrespondenceConfig:
     decay_fraction: float = field("final share of steps over which lr decays linearly to 0",
                                   ge=0.0, le=1.0)
     pool_size: int = field("image pool size (0: none)", ge=0)
+    angle_candidates: int = field("evenly spaced start angles tried on the RL terms (<= 1: start at 0)",
+                                  ge=0)
+    search_batch: int = field("transitions per memory that the angle search is scored on", ge=1)
     eval_every: int = field("updates between evaluations of Q_S(G_T(s)) on the target", ge=1)
     eval_games: int = field("games per evaluation", ge=1)
     eval_envs: int = field("environments that play them in parallel", ge=1)

@@ -208,6 +208,39 @@ def evaluate_transfer(q_net: nn.Module, g_t: nn.Module, params: Params, games: i
     return scores
 
 
+def search_angle(models: Models, batch: Batch, q_net: nn.Module, env_model: nn.Module,
+                 weights: dict[str, float], candidates: int, rng: np.random.Generator,
+                 gan_mode: str) -> list[float]:
+    """Start the rotation layers where the RL terms are lowest, found from the data.
+
+    The losses are not convex in the angle (L_M on Pong has local minima at 0 and at the wrong
+    quarter turn, and a basin of about +-15 degrees around the right one), so gradient descent
+    from any single start can stall. Each rotation layer is set in turn to `candidates` evenly
+    spaced angles with a random offset; the one where the weighted RL terms (everything but the
+    GAN, whose discriminators are untrained here) are lowest is kept. With all RL weights 0 (the
+    GAN baseline) nothing is searched. Returns the weighted loss of each G_T candidate.
+    """
+    rl = {k: w for k, w in weights.items() if k != "gan"}
+    if candidates <= 1 or sum(rl.values()) == 0.0:
+        return []
+    offset = float(rng.uniform(0.0, 360.0 / candidates))
+    angles = [math.radians(offset + k * 360.0 / candidates) for k in range(candidates)]
+    first: list[float] = []
+    for g in (models.g_t, models.g_s):
+        rot = rotation_of(g)
+        if rot is None:
+            continue
+        losses = []
+        with torch.no_grad():
+            for a in angles:
+                rot.angle.fill_(a)
+                terms, _ = generator_terms(models, batch, q_net, env_model, gan_mode)
+                losses.append(float(sum(w * terms[k] for k, w in rl.items())))
+        rot.angle.fill_(angles[int(np.argmin(losses))])
+        first = first or losses
+    return first
+
+
 @dataclass
 class CorrespondenceOutcome:
     best_g_t: nn.Module
@@ -259,6 +292,10 @@ def learn_correspondence(params: Params, q_net: QNetwork, env_model: nn.Module, 
         rng.bit_generator.state = saved["rng"]
         state = saved["state"]
         print(f"resuming from checkpoint at step {state['step']}", file=sys.stderr)
+    else:
+        search = sample_batch(mem_s, mem_t, cfg.search_batch, rng, device)
+        state["search"] = search_angle(models, search, q_net, env_model, weights, cfg.angle_candidates,
+                                       rng, cfg.gan_mode)
     if progress:
         log.start_bar()
     last_save = log.seconds
@@ -320,4 +357,5 @@ def learn_correspondence(params: Params, q_net: QNetwork, env_model: nn.Module, 
     rot = rotation_of(best)
     if rot is not None:
         metrics["angle_degrees"] = round(rot.degrees, 3)
+        metrics["angle_search_candidates"] = len(state.get("search", []))
     return CorrespondenceOutcome(best, metrics, state["eval_curve"], state["loss_curve"], state["strips"])
