@@ -233,10 +233,10 @@ def search_angle(models: Models, batch: Batch, q_net: nn.Module, env_model: nn.M
         losses = []
         with torch.no_grad():
             for a in angles:
-                rot.angle.fill_(a)
+                rot.angle.data.fill_(a)
                 terms, _ = generator_terms(models, batch, q_net, env_model, gan_mode)
                 losses.append(float(sum(w * terms[k] for k, w in rl.items())))
-        rot.angle.fill_(angles[int(np.argmin(losses))])
+        rot.angle.data.fill_(angles[int(np.argmin(losses))])
         first = first or losses
     return first
 
