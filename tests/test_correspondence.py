@@ -78,3 +78,31 @@ def test_each_term_reaches_g_t_and_a_zero_weight_removes_it(term):
     models.g_t.zero_grad()
     total.backward()
     assert all(p.grad is None or float(p.grad.abs().sum()) == 0.0 for p in models.g_t.parameters())
+
+
+def test_angle_search_finds_the_inverse_of_an_unknown_quarter_turn():
+    """F predicts a fixed source-like image; the target sees it turned by rot90. Only the angle
+    that undoes the turn makes L_M small, and the search finds it from the data alone."""
+    from ktrl.correspondence import rotation_of, search_angle
+    from ktrl.envs import apply_transform
+
+    models, opts, pools, batch, q_net, f, weights, cfg = _setup("rotation", {"cyc": 0.0, "q": 0.0, "m": 1.0})
+    torch.manual_seed(1)
+    template = torch.nn.functional.avg_pool2d(torch.rand(1, 4, 84, 84), 9, 1, 4)
+    turned = torch.from_numpy(apply_transform(template.numpy(), "rot90"))
+    batch["real_t"] = turned.expand(4, -1, -1, -1)
+    batch["next_t"] = turned.expand(4, -1, -1, -1)
+
+    def fixed_model(x, a):
+        return template.expand(x.shape[0], -1, -1, -1)
+
+    losses = search_angle(models, batch, q_net, fixed_model, weights, 24, np.random.default_rng(0), "lsgan")
+    assert len(losses) == 24
+    found = rotation_of(models.g_t).degrees
+    undo = rotation_of(models.g_t).__class__()
+    matched = []
+    for candidate in (90.0, -90.0):
+        undo.angle.data.fill_(np.radians(candidate))
+        if torch.allclose(undo(turned), template, atol=1e-4):
+            matched.append(candidate)
+    assert len(matched) == 1 and abs(found - matched[0]) <= 7.5
