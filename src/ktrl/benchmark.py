@@ -36,7 +36,7 @@ def env_steps_per_second(params: Params, num_envs: int, seconds: float) -> float
 
 
 def learning_steps_per_second(params: Params, algo: str, seconds: float) -> float:
-    """Train for about `seconds` and return agent steps/s (DQN measured after learning starts)."""
+    """Agent steps/s while learning, over about `seconds` of steady state (set-up excluded)."""
     cfg = params.source
     if algo == "pqn":
         probe = cfg.pqn.num_envs * cfg.pqn.rollout_steps * 4
@@ -54,9 +54,12 @@ def learning_steps_per_second(params: Params, algo: str, seconds: float) -> floa
                   Checkpointer("bench", {"s": steps, "t": time.time()}, root=tmp), progress=False)
             return time.perf_counter() - start
 
-        t_probe = timed(probe)
-        steps = max(probe, int(probe * seconds / t_probe))
-        return steps / timed(steps)
+        # Two run lengths, so that the fixed set-up (64 emulators start in about 10 s) cancels out.
+        t_short = timed(probe)
+        t_long = timed(2 * probe)
+        extra = max(probe, int(probe * seconds / max(t_long - t_short, 1e-3)))
+        t_longer = timed(2 * probe + extra)
+        return extra / (t_longer - t_long)
 
 
 def correspondence_steps_per_second(params: Params, generator: str, seconds: float) -> float:
