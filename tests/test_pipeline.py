@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -14,7 +15,8 @@ from conftest import read_json, run
 
 from ktrl.memory import read_memory
 
-STAGES_1_2 = ["train_source", "collect_source_memory", "collect_target_memory"]
+STAGES = ["train_source", "collect_source_memory", "collect_target_memory", "train_env_model",
+          "learn_correspondence"]
 
 
 def _ran(stdout: str) -> list[str]:
@@ -22,8 +24,8 @@ def _ran(stdout: str) -> list[str]:
 
 
 def test_repro_then_noop_then_lambda_experiment(repo: Path):
-    first = run(["dvc", "repro"] + STAGES_1_2, repo)
-    assert sorted(_ran(first.stdout)) == sorted(STAGES_1_2)
+    first = run(["dvc", "repro"], repo)
+    assert _ran(first.stdout) == STAGES
     source = read_json(repo / "metrics/source.json")
     for key in ("eval_mean_reward", "eval_games", "env_steps", "wall_seconds", "algo"):
         assert key in source
@@ -39,20 +41,31 @@ def test_repro_then_noop_then_lambda_experiment(repo: Path):
     curve = (repo / "metrics/plots/source_curve.csv").read_text().splitlines()
     assert curve[0].startswith("step,") and len(curve) == 1 + 4
 
-    second = run(["dvc", "repro"] + STAGES_1_2, repo)
+    corr = read_json(repo / "metrics/correspondence.json")
+    for key in ("best_eval_reward", "best_step", "wall_seconds", "angle_degrees", "final_loss_gan",
+                "final_loss_cyc", "final_loss_q", "final_loss_m"):
+        assert key in corr
+    assert len(list((repo / "metrics/figures/correspondence_strips").glob("step_*.png"))) == 2
+    env_model = read_json(repo / "metrics/env_model.json")
+    assert {"val_l1", "copy_baseline_val_l1", "action_sensitivity_l1"} <= set(env_model)
+
+    second = run(["dvc", "repro"], repo)
     assert _ran(second.stdout) == []
 
     run(["git", "add", "-A"], repo)
     run(["git", "commit", "-qm", "run"], repo)
-    exp = run(["dvc", "exp", "run", "-S", "lambda_q=1"] + STAGES_1_2, repo)
-    assert _ran(exp.stdout) == []
+    exp = run(["dvc", "exp", "run", "-S", "lambda_q=1"], repo)
+    assert _ran(exp.stdout) == ["learn_correspondence"]
+    shown = json.loads(run(["dvc", "exp", "show", "--json"], repo).stdout)
+    assert shown  # the experiment is recorded
 
     # The target memory does not depend on Q_S: changing the source agent does not recollect it.
     params = yaml.safe_load((repo / "params.yaml").read_text())
     params["source"]["pqn"]["lr"] = 0.0005
     (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-    third = run(["dvc", "repro"] + STAGES_1_2, repo)
-    assert sorted(_ran(third.stdout)) == ["collect_source_memory", "train_source"]
+    third = run(["dvc", "repro"], repo)
+    assert _ran(third.stdout) == ["train_source", "collect_source_memory", "train_env_model",
+                                  "learn_correspondence"]
 
 
 def test_killed_training_resumes_from_its_checkpoint(repo: Path):
