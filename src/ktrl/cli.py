@@ -1,12 +1,10 @@
-"""What every stage does around its one call into src/: arguments, errors, threads."""
+"""What every stage does around its one call into src/: arguments and errors."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 from collections.abc import Callable
-
-import torch
 
 from ktrl.errors import KtError
 
@@ -19,7 +17,6 @@ def stage_parser(description: str) -> argparse.ArgumentParser:
 
 def run_stage(main: Callable[[list[str] | None], None], argv: list[str] | None = None) -> None:
     """Run a stage's main; a KtError becomes one line on stderr and exit status 2."""
-    torch.set_num_threads(max(1, torch.get_num_threads()))
     try:
         main(argv)
     except KtError as e:
