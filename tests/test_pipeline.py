@@ -123,3 +123,36 @@ def test_bad_input_one_line_nonzero_no_output(repo: Path):
                "--out", "data/s.zarr", "--metrics", "metrics/s.json"], repo, check=False)
     assert out.returncode == 2 and "models/none.pt: model file not found" in out.stderr
     assert not (repo / "data" / "s.zarr").exists()
+
+
+def test_killed_correspondence_resumes_from_its_checkpoint(repo: Path):
+    run(["dvc", "repro", "train_env_model", "collect_target_memory"], repo)
+    params = yaml.safe_load((repo / "params.yaml").read_text())
+    params["correspondence"].update(steps=200, eval_every=100)
+    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    cmd = [sys.executable, "stages/learn_correspondence.py", "--q-source", "models/q_source.pt",
+           "--env-model", "models/env_model.pt", "--source-memory", "data/memories/source.zarr",
+           "--target-memory", "data/memories/target.zarr", "--model", "models/g_target.pt",
+           "--metrics", "metrics/correspondence.json",
+           "--eval-curve", "metrics/plots/correspondence_eval.csv",
+           "--loss-curve", "metrics/plots/correspondence_losses.csv",
+           "--strips", "metrics/figures/correspondence_strips"]
+    proc = subprocess.Popen(cmd, cwd=repo, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    deadline = time.time() + 300
+    found = False
+    while time.time() < deadline and proc.poll() is None:
+        if list((repo / ".checkpoints").glob("learn_correspondence-*/state.pt")):
+            time.sleep(1.0)
+            found = True
+            break
+        time.sleep(0.2)
+    assert found, "no checkpoint appeared"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (repo / "metrics/correspondence.json").exists()
+    out = run(["dvc", "repro", "learn_correspondence"], repo)
+    resumed = [line for line in out.stderr.splitlines() if "resuming" in line]
+    assert resumed, out.stderr
+    assert 0 < int(resumed[0].split("step ")[1].split()[0]) < 200
+    assert read_json(repo / "metrics/correspondence.json")["steps"] == 200
