@@ -5,6 +5,13 @@ plots:
       x: step
       y: [gan, cyc, q, m, d]
       title: "learn_correspondence: loss terms (unweighted)"
+  - finetune:
+      x: games
+      y:
+        metrics/plots/finetune_transfer.csv: reward
+        metrics/plots/finetune_naive.csv: reward
+        metrics/plots/finetune_scratch.csv: reward
+      title: "Rotated Pong: mean score of the last 20 games against games played"
 
 stages:
   train_source:
@@ -164,4 +171,160 @@ stages:
       - metrics/plots/correspondence_losses.csv:
           cache: false
       - metrics/figures/correspondence_strips:
+          cache: false
+
+  evaluate:
+    cmd: >-
+      python stages/evaluate.py
+      --q-source models/q_source.pt
+      --g-target models/g_target.pt
+      --metrics metrics/evaluate.json
+    deps:
+      - stages/evaluate.py
+      - src/ktrl/evaluation.py
+      - src/ktrl/correspondence.py
+      - src/ktrl/gan_networks.py
+      - src/ktrl/networks.py
+      - src/ktrl/envs.py
+      - src/ktrl/play.py
+      - models/q_source.pt
+      - models/g_target.pt
+    params:
+      - seed
+      - device
+      - env
+      - target
+      - evaluate
+    metrics:
+      - metrics/evaluate.json:
+          cache: false
+
+  finetune_transfer:
+    cmd: >-
+      python stages/finetune.py --arm transfer
+      --q-source models/q_source.pt --g-target models/g_target.pt
+      --model models/q_finetune_transfer.pt
+      --metrics metrics/finetune_transfer.json
+      --curve metrics/plots/finetune_transfer.csv
+    deps:
+      - stages/finetune.py
+      - src/ktrl/finetune.py
+      - src/ktrl/pqn.py
+      - src/ktrl/dqn.py
+      - src/ktrl/replay.py
+      - src/ktrl/losses.py
+      - src/ktrl/networks.py
+      - src/ktrl/envs.py
+      - src/ktrl/progress.py
+      - src/ktrl/gan_networks.py
+      - models/q_source.pt
+      - models/g_target.pt
+    params:
+      - seed
+      - device
+      - env
+      - source
+      - target
+      - finetune.total_steps
+      - finetune.curve_every
+      - finetune.checkpoint_seconds
+      - finetune.eps_start
+    outs:
+      - models/q_finetune_transfer.pt
+    metrics:
+      - metrics/finetune_transfer.json:
+          cache: false
+    plots:
+      - metrics/plots/finetune_transfer.csv:
+          cache: false
+
+  finetune_naive:
+    cmd: >-
+      python stages/finetune.py --arm naive
+      --q-source models/q_source.pt
+      --model models/q_finetune_naive.pt
+      --metrics metrics/finetune_naive.json
+      --curve metrics/plots/finetune_naive.csv
+    deps:
+      - stages/finetune.py
+      - src/ktrl/finetune.py
+      - src/ktrl/pqn.py
+      - src/ktrl/dqn.py
+      - src/ktrl/replay.py
+      - src/ktrl/losses.py
+      - src/ktrl/networks.py
+      - src/ktrl/envs.py
+      - src/ktrl/progress.py
+      - models/q_source.pt
+    params:
+      - seed
+      - device
+      - env
+      - source
+      - target
+      - finetune.total_steps
+      - finetune.curve_every
+      - finetune.checkpoint_seconds
+      - finetune.eps_start
+    outs:
+      - models/q_finetune_naive.pt
+    metrics:
+      - metrics/finetune_naive.json:
+          cache: false
+    plots:
+      - metrics/plots/finetune_naive.csv:
+          cache: false
+
+  finetune_scratch:
+    cmd: >-
+      python stages/finetune.py --arm scratch
+      --model models/q_finetune_scratch.pt
+      --metrics metrics/finetune_scratch.json
+      --curve metrics/plots/finetune_scratch.csv
+    deps:
+      - stages/finetune.py
+      - src/ktrl/finetune.py
+      - src/ktrl/pqn.py
+      - src/ktrl/dqn.py
+      - src/ktrl/replay.py
+      - src/ktrl/losses.py
+      - src/ktrl/networks.py
+      - src/ktrl/envs.py
+      - src/ktrl/progress.py
+    params:
+      - seed
+      - device
+      - env
+      - source
+      - target
+      - finetune.total_steps
+      - finetune.curve_every
+      - finetune.checkpoint_seconds
+    outs:
+      - models/q_finetune_scratch.pt
+    metrics:
+      - metrics/finetune_scratch.json:
+          cache: false
+    plots:
+      - metrics/plots/finetune_scratch.csv:
+          cache: false
+
+  compare_finetune:
+    cmd: >-
+      python stages/compare_finetune.py
+      --transfer metrics/plots/finetune_transfer.csv
+      --naive metrics/plots/finetune_naive.csv
+      --scratch metrics/plots/finetune_scratch.csv
+      --metrics metrics/finetune.json
+    deps:
+      - stages/compare_finetune.py
+      - src/ktrl/finetune.py
+      - metrics/plots/finetune_transfer.csv
+      - metrics/plots/finetune_naive.csv
+      - metrics/plots/finetune_scratch.csv
+    params:
+      - finetune.threshold
+      - finetune.total_steps
+    metrics:
+      - metrics/finetune.json:
           cache: false

@@ -68,6 +68,7 @@ env_model:
   lr: 0.001
   val_fraction: 0.1
   change_weight: 5.0
+  dead_zone: 0.05       # snap the faint haze of tiny predicted changes to zero
   bf16: true
 
 correspondence:
@@ -92,4 +93,16 @@ correspondence:
   eval_envs: 5
   log_every: 25
   bf16: true
+  checkpoint_seconds: 60
+
+evaluate:
+  games: 30
+  epsilon: 0.01         # as the source agent's evaluation
+  num_envs: 10
+
+finetune:
+  total_steps: 1500000  # per arm: transfer, naive, scratch
+  eps_start: 0.01       # transfer and naive start from a policy; scratch explores from 1.0
+  threshold: 10.0       # mean score of the last 20 games
+  curve_every: 10000
   checkpoint_seconds: 60

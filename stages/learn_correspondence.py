@@ -29,7 +29,7 @@ def main(argv: list[str] | None = None) -> None:
     q_net, _ = load_qnetwork(args.q_source, device)
     env_model = load_env_model(args.env_model, device)
     mem_s, _ = read_memory(args.source_memory, expect={"role": "source"})
-    mem_t, attrs_t = read_memory(args.target_memory,
+    mem_t, _ = read_memory(args.target_memory,
                                  expect={"role": "target", "transform": params.target.transform})
     key = {"seed": params.seed, "lambdas": [params.lambda_cyc, params.lambda_q, params.lambda_m],
            "env": section_dict(params.env), "target": section_dict(params.target),
@@ -41,7 +41,7 @@ def main(argv: list[str] | None = None) -> None:
         tmp.mkdir()
         for step, image in out.strips:
             save_png(Path(tmp) / f"step_{step:06d}.png", image)
-    save_generator(args.model, out.best_g_t, params.correspondence, out.metrics)
+    save_generator(args.model, out.best_g_t, out.metrics)
     write_csv(args.eval_curve, out.eval_curve, list(out.eval_curve[0]))
     write_csv(args.loss_curve, out.loss_curve, list(out.loss_curve[0]))
     write_json(args.metrics, out.metrics)

@@ -28,7 +28,7 @@ def main(argv: list[str] | None = None) -> None:
     data, attrs = read_memory(args.memory, expect={"role": "source"})
     c = params.env_model
     settings = EnvModelSettings(c.filters, c.blocks, c.epochs, c.batch_size, c.lr, c.val_fraction,
-                                c.change_weight, c.bf16)
+                                c.change_weight, c.dead_zone, c.bf16)
     model, metrics = train_env_model(data, int(attrs["n_actions"]), settings, device, params.seed)
     _, val = split_indices(len(data.action), c.val_fraction, np.random.default_rng(params.seed))
     show = val[np.linspace(0, len(val) - 1, min(6, len(val))).astype(int)]

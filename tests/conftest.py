@@ -32,6 +32,8 @@ def tiny_params() -> dict:
                                eval_every=3, eval_games=2, eval_envs=2, log_every=2, pool_size=4,
                                angle_candidates=4, search_batch=4,
                                checkpoint_seconds=0.001)
+    p["evaluate"].update(games=2, num_envs=2)
+    p["finetune"].update(total_steps=512, curve_every=128, checkpoint_seconds=0.001)
     return p
 
 

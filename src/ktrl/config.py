@@ -130,6 +130,7 @@ class EnvModelConfig:
     lr: float = field("Adam learning rate, linearly decayed to 0", gt=0.0)
     val_fraction: float = field("share of M_S held out for validation", gt=0.0, lt=1.0)
     change_weight: float = field("extra loss weight of pixels that change between frames", ge=0.0)
+    dead_zone: float = field("in use, predicted pixel changes smaller than this are zero", ge=0.0, lt=1.0)
     bf16: bool = field("bfloat16 autocast on the CPU")
 
 
@@ -165,6 +166,27 @@ class CorrespondenceConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class EvaluateConfig:
+    """Stage evaluate: the transferred policy and its baselines, over many games."""
+
+    games: int = field("games per policy (30 or more for a usable confidence interval)", ge=1)
+    epsilon: float = field("exploration epsilon of every greedy policy evaluated", ge=0.0, le=0.05)
+    num_envs: int = field("environments that play the games in parallel", ge=1)
+
+
+@dataclasses.dataclass(frozen=True)
+class FinetuneConfig:
+    """The finetune_* stages: learning the target task from Q_S∘C, and the baselines."""
+
+    total_steps: int = field("agent steps of every arm (the same budget for all)", ge=1)
+    eps_start: float = field("exploration epsilon of the pretrained arms at step 0 (scratch uses "
+                             "source's schedule)", ge=0.0, le=1.0)
+    threshold: float = field("mean score of the last 20 games that counts as learned")
+    curve_every: int = field("agent steps between learning-curve points", ge=1)
+    checkpoint_seconds: float = field("wall seconds between checkpoints", gt=0.0)
+
+
+@dataclasses.dataclass(frozen=True)
 class Params:
     """Every key of params.yaml."""
 
@@ -179,6 +201,8 @@ class Params:
     target: TargetConfig = field("the target task")
     env_model: EnvModelConfig = field("stage train_env_model")
     correspondence: CorrespondenceConfig = field("stage learn_correspondence")
+    evaluate: EvaluateConfig = field("stage evaluate")
+    finetune: FinetuneConfig = field("the finetune_* stages")
 
 
 def _type_name(tp: Any) -> str:

@@ -63,7 +63,7 @@ def make_generator(cfg: CorrespondenceConfig) -> nn.Module:
 G_FORMAT = "ktrl.generator/1"
 
 
-def save_generator(path: str | Path, g_t: nn.Module, cfg: CorrespondenceConfig, meta: dict[str, Any]) -> None:
+def save_generator(path: str | Path, g_t: nn.Module, meta: dict[str, Any]) -> None:
     save_module(path, G_FORMAT, g_t, meta)
 
 

@@ -10,6 +10,7 @@ import sys
 
 import numpy as np
 import torch
+from torch import nn
 
 from ktrl.checkpoint import Checkpointer
 from ktrl.config import EnvConfig, SourceConfig
@@ -22,16 +23,19 @@ from ktrl.replay import ReplayMemory
 
 
 def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.device,
-              ckpt: Checkpointer, progress: bool = True) -> TrainResult:
+              ckpt: Checkpointer, progress: bool = True, net: nn.Module | None = None,
+              transform: str = "identity") -> TrainResult:
+    """Learn a Q-network on the game seen through `transform`: a new QNetwork, or `net` (a
+    pretrained one, to fine-tune; parameters that do not require grad stay fixed)."""
     p = cfg.dqn
     rng = np.random.default_rng(seed)
     chunk = 1000  # agent steps between progress and checkpoint checks
     num_chunks = math.ceil(cfg.total_steps / chunk)
-    envs = AtariEnvs(env_cfg, 1, seed)
+    envs = AtariEnvs(env_cfg, 1, seed, transform)
     n_actions = envs.n_actions
-    net = QNetwork(n_actions, cfg.width, cfg.layer_norm).to(device)
+    net = (QNetwork(n_actions, cfg.width, cfg.layer_norm) if net is None else net).to(device)
     target = copy.deepcopy(net).eval()
-    opt = torch.optim.RMSprop(net.parameters(), lr=p.lr)
+    opt = torch.optim.RMSprop([w for w in net.parameters() if w.requires_grad], lr=p.lr)
     memory = ReplayMemory(p.replay_size)
     log = LearningLog(num_chunks * chunk, cfg.curve_every)
     start, updates = 0, 0
@@ -46,7 +50,7 @@ def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.de
         start, updates = saved["chunk"], saved["updates"]
         print(f"resuming from checkpoint at step {log.steps}", file=sys.stderr)
         envs.close()
-        envs = AtariEnvs(env_cfg, 1, seed + 7919 * start)
+        envs = AtariEnvs(env_cfg, 1, seed + 7919 * start, transform)
     tracker = EpisodeTracker(1)
     obs = envs.reset()
     memory.start_game(obs[0])

@@ -5,6 +5,12 @@ last three of s_t, exactly, so spending capacity on them would be waste. The new
 frame of s_t plus a learned change, squashed into [0, 1], which makes "nothing moved" the easy
 default that the network improves on. Frames are float32 in [0, 1], as everywhere.
 
+In use (eval mode) a predicted change smaller than `dead_zone` is snapped to zero. The network
+learns the moving objects well, but leaves a faint haze of tiny changes over the static 99% of the
+frame, which cost more L1 than the objects gain (measured here: L1 0.00173 with the haze, 0.00033
+without, copy baseline 0.00096). Training sees the smooth change, so that every pixel has a
+gradient; moving objects differ from the background by more than 0.1.
+
 F uses BatchNorm, as the paper: the action enters as constant planes, and instance norm would
 subtract exactly that per-channel constant again, leaving F blind to the action.
 """
@@ -30,9 +36,12 @@ _FORMAT = "ktrl.env_model/1"
 class EnvModel(nn.Module):
     """(B,4,84,84) float32 in [0,1] or uint8, (B,) int actions -> (B,4,84,84) float32 in [0,1]."""
 
-    def __init__(self, n_actions: int, filters: int = 16, blocks: int = 4, norm: str = "batch"):
+    def __init__(self, n_actions: int, filters: int = 16, blocks: int = 4, norm: str = "batch",
+                 dead_zone: float = 0.0):
         super().__init__()
-        self.arch = {"n_actions": n_actions, "filters": filters, "blocks": blocks, "norm": norm}
+        self.arch = {"n_actions": n_actions, "filters": filters, "blocks": blocks, "norm": norm,
+                     "dead_zone": dead_zone}
+        self.dead_zone = dead_zone
         self.net = ResnetGenerator(4, 1, filters, blocks, norm, n_actions=n_actions,
                                    action_block=blocks // 2, squash=False)
 
@@ -47,7 +56,10 @@ class EnvModel(nn.Module):
     def new_frame(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """(B,4,H,W), (B,) -> (B,1,H,W): the predicted newest frame of s_t+1."""
         x = to_unit(obs)
-        return (x[:, -1:] + torch.tanh(self.net(x, action))).clamp(0.0, 1.0)
+        change = torch.tanh(self.net(x, action))
+        if not self.training and self.dead_zone > 0:
+            change = torch.nn.functional.hardshrink(change, self.dead_zone)
+        return (x[:, -1:] + change).clamp(0.0, 1.0)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         x = to_unit(obs)
@@ -65,6 +77,7 @@ class EnvModelSettings:
     lr: float
     val_fraction: float
     change_weight: float
+    dead_zone: float
     bf16: bool
 
 
@@ -123,7 +136,7 @@ def train_env_model(data: Transitions, n_actions: int, cfg: EnvModelSettings, de
     rng = np.random.default_rng(seed)
     torch.manual_seed(seed)
     train_idx, val_idx = split_indices(len(data.action), cfg.val_fraction, rng)
-    model = EnvModel(n_actions, cfg.filters, cfg.blocks).to(device)
+    model = EnvModel(n_actions, cfg.filters, cfg.blocks, dead_zone=cfg.dead_zone).to(device)
     model.reset_parameters()
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     total = cfg.epochs * max(1, len(train_idx) // cfg.batch_size)
@@ -136,7 +149,7 @@ def train_env_model(data: Transitions, n_actions: int, cfg: EnvModelSettings, de
         for b in _batches(perm, cfg.batch_size):
             if len(b) < 2:
                 continue
-            b = np.sort(b)  # zarr-free numpy arrays, but sorted reads stay cache friendly
+            b = np.sort(b)  # ascending rows: reads in memory order
             obs = torch.from_numpy(data.obs[b]).to(device)
             act = torch.from_numpy(data.action[b]).to(device)
             true = to_unit(torch.from_numpy(data.next_obs[b][:, -1:]).to(device))
@@ -151,12 +164,17 @@ def train_env_model(data: Transitions, n_actions: int, cfg: EnvModelSettings, de
         val = evaluate_env_model(model, data, val_idx, rng)
         history.append({"epoch": epoch + 1, "train_mse": running / max(1, count), "val_l1": val["l1"]})
     final = evaluate_env_model(model, data, val_idx, rng)
+    zone, model.dead_zone = model.dead_zone, 0.0
+    smooth = evaluate_env_model(model, data, val_idx, rng)
+    model.dead_zone = zone
     metrics = {
         "val_l1": final["l1"],
         "copy_baseline_val_l1": final["copy"],
         "val_l1_other_action": final["shuffled"],
         "action_sensitivity_l1": final["sensitivity"],
         "improvement_over_copy": 1.0 - final["l1"] / max(final["copy"], 1e-12),
+        "val_l1_without_dead_zone": smooth["l1"],
+        "dead_zone": model.dead_zone,
         "train_transitions": len(train_idx),
         "val_transitions": len(val_idx),
         "history": history,

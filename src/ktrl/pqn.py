@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from torch import nn
 
 from ktrl.checkpoint import Checkpointer
 from ktrl.config import EnvConfig, SourceConfig
@@ -27,7 +28,7 @@ from ktrl.progress import LearningLog, linear_schedule
 class TrainResult:
     """A trained Q-network and how it got there."""
 
-    net: QNetwork
+    net: nn.Module
     log: LearningLog
 
 
@@ -41,7 +42,10 @@ def _max_q(net: QNetwork, obs: np.ndarray, device: torch.device, bf16: bool) -> 
 
 
 def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.device,
-              ckpt: Checkpointer, progress: bool = True) -> TrainResult:
+              ckpt: Checkpointer, progress: bool = True, net: nn.Module | None = None,
+              transform: str = "identity") -> TrainResult:
+    """Learn a Q-network on the game seen through `transform`: a new QNetwork, or `net` (a
+    pretrained one, to fine-tune; parameters that do not require grad stay fixed)."""
     p = cfg.pqn
     n, horizon = p.num_envs, p.rollout_steps
     batch = n * horizon
@@ -53,8 +57,8 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.de
     probe = AtariEnvs(env_cfg, 1, seed)
     n_actions = probe.n_actions
     probe.close()
-    net = QNetwork(n_actions, cfg.width, cfg.layer_norm).to(device)
-    opt = torch.optim.Adam(net.parameters(), lr=p.lr, eps=1e-5)
+    net = (QNetwork(n_actions, cfg.width, cfg.layer_norm) if net is None else net).to(device)
+    opt = torch.optim.Adam([w for w in net.parameters() if w.requires_grad], lr=p.lr, eps=1e-5)
     log = LearningLog(num_updates * batch, cfg.curve_every)
     start = 0
     saved = ckpt.load()
@@ -67,7 +71,7 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.de
         start = saved["update"]
         print(f"resuming from checkpoint at step {log.steps}", file=sys.stderr)
     # A resumed run plays new games: the emulators' state is not part of the checkpoint.
-    envs = AtariEnvs(env_cfg, n, seed + 7919 * start)
+    envs = AtariEnvs(env_cfg, n, seed + 7919 * start, transform)
     tracker = EpisodeTracker(n)
     obs = envs.reset()
     if progress:

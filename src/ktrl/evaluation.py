@@ -1,0 +1,87 @@
+"""Stage 5's measurement: the transferred policy against its baselines, over many games.
+
+    transfer          argmax_a Q_S(G_T(s), a) on the target task
+    random            uniform random actions on the target task (the floor)
+    no_correspondence argmax_a Q_S(s, a) on the target task, frames as they are
+    source            argmax_a Q_S(s, a) on the source task (the ceiling)
+
+transfer_ratio = (transfer - random) / (source - random) is the paper's "percentage of knowledge
+transferred". Every policy plays the same games (the same seeds), with the same epsilon.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from ktrl.config import Params
+from ktrl.correspondence import transfer_policy
+from ktrl.envs import AtariEnvs
+from ktrl.play import Policy, epsilon_greedy, greedy_policy, play_games, random_policy
+
+POLICIES = ("transfer", "random", "no_correspondence", "source")
+
+
+def mean_ci95(scores: list[float]) -> tuple[float, float]:
+    """The mean and the half-width of its 95% confidence interval (normal approximation)."""
+    x = np.asarray(scores, dtype=np.float64)
+    if len(x) < 2:
+        return float(x.mean()), float("nan")
+    return float(x.mean()), float(1.96 * x.std(ddof=1) / math.sqrt(len(x)))
+
+
+def transfer_ratio(transfer: float, random: float, source: float) -> float:
+    """(transfer - random) / (source - random); NaN when the source is no better than random."""
+    gap = source - random
+    return (transfer - random) / gap if gap > 0 else float("nan")
+
+
+def _play(params: Params, transform: str, make_policy, seed: int) -> list[float]:
+    cfg = params.evaluate
+    with AtariEnvs(params.env, min(cfg.num_envs, cfg.games), seed, transform) as envs:
+        rng = np.random.default_rng(seed)
+        return play_games(envs, make_policy(envs.n_actions, rng), cfg.games)
+
+
+def evaluate_policies(params: Params, q_net: nn.Module, g_t: nn.Module, device: torch.device,
+                      seed: int) -> dict[str, list[float]]:
+    """Scores of each of POLICIES over `evaluate.games` games."""
+    eps = params.evaluate.epsilon
+    target = params.target.transform
+    q_net.eval()
+    g_t.eval()
+
+    def greedy(policy: Policy):
+        return lambda n_actions, rng: epsilon_greedy(policy, eps, n_actions, rng)
+
+    q_policy = greedy_policy(q_net, device)
+    return {
+        "transfer": _play(params, target, greedy(transfer_policy(q_net, g_t, device)), seed),
+        "random": _play(params, target, random_policy, seed),
+        "no_correspondence": _play(params, target, greedy(q_policy), seed),
+        "source": _play(params, "identity", greedy(q_policy), seed),
+    }
+
+
+def _finite(x: float, digits: int) -> float | None:
+    """JSON has no NaN: an undefined figure is null."""
+    return round(x, digits) if math.isfinite(x) else None
+
+
+def summarize(scores: dict[str, list[float]], params: Params) -> dict[str, Any]:
+    """metrics/evaluate.json."""
+    out: dict[str, Any] = {}
+    for name in POLICIES:
+        mean, ci = mean_ci95(scores[name])
+        out[f"{name}_mean_reward"] = round(mean, 3)
+        out[f"{name}_ci95"] = _finite(ci, 3)
+    out["transfer_ratio"] = _finite(transfer_ratio(out["transfer_mean_reward"], out["random_mean_reward"],
+                                                   out["source_mean_reward"]), 4)
+    out["games"] = params.evaluate.games
+    out["epsilon"] = params.evaluate.epsilon
+    out["target_transform"] = params.target.transform
+    return out

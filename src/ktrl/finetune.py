@@ -1,0 +1,129 @@
+"""Step 5 of the method: keep learning on the target task, acting with Q_T = Q_S∘C, C fixed.
+
+Three arms share one learner (the source agent's algorithm and settings, on the target task, on
+the same budget and seed):
+    transfer  Q_T(s) = Q_S(G_T(s)), G_T frozen; Q_S's weights keep learning
+    naive     Q_S fine-tuned on target frames as they are, no correspondence
+    scratch   a new Q-network, the source agent's recipe, exploration from epsilon_start = 1
+The pretrained arms start from a policy, so they explore with `finetune.eps_start` instead.
+`steps_to_threshold` reads a learning curve: the first point where the mean score of the last 20
+games reaches the threshold.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Literal
+
+import torch
+from torch import nn
+
+from ktrl.checkpoint import Checkpointer
+from ktrl.config import Params, SourceConfig
+from ktrl.networks import QNetwork, to_unit
+from ktrl.pqn import TrainResult
+
+Arm = Literal["transfer", "naive", "scratch"]
+ARMS: tuple[Arm, ...] = ("transfer", "naive", "scratch")
+
+
+class CorrespondedQ(nn.Module):
+    """Q_T(s, a) = Q(G(s), a) with G frozen: no gradient reaches G's weights and G stays in eval
+    mode whatever mode the whole is put in. G runs in float32 outside any autocast, because the
+    transferred policy is sensitive to a fraction of a degree of rotation."""
+
+    def __init__(self, g: nn.Module, q: nn.Module):
+        super().__init__()
+        self.g, self.q = g, q
+        for w in self.g.parameters():
+            w.requires_grad_(False)
+        self.g.eval()
+
+    def train(self, mode: bool = True) -> CorrespondedQ:
+        super().train(mode)
+        self.g.eval()
+        return self
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        with torch.autocast(obs.device.type, enabled=False):
+            mapped = self.g(to_unit(obs).float())
+        return self.q(mapped)
+
+
+def arm_settings(params: Params, arm: Arm) -> SourceConfig:
+    """The source agent's settings with the fine-tuning budget; pretrained arms explore less."""
+    f = params.finetune
+    cfg = dataclasses.replace(params.source, total_steps=f.total_steps, curve_every=f.curve_every,
+                              checkpoint_seconds=f.checkpoint_seconds)
+    if arm == "scratch":
+        return cfg
+    return dataclasses.replace(cfg, pqn=dataclasses.replace(cfg.pqn, eps_start=f.eps_start),
+                               dqn=dataclasses.replace(cfg.dqn, eps_start=f.eps_start))
+
+
+def arm_network(arm: Arm, q_source: QNetwork | None, g_target: nn.Module | None) -> nn.Module | None:
+    """The network an arm starts from (None: a new one)."""
+    if arm == "scratch":
+        return None
+    if q_source is None:
+        raise ValueError(f"arm {arm!r} needs the source Q-network")
+    if arm == "naive":
+        return q_source
+    if g_target is None:
+        raise ValueError("arm 'transfer' needs the target generator G_T")
+    return CorrespondedQ(g_target, q_source)
+
+
+def finetune(params: Params, arm: Arm, device: torch.device, ckpt: Checkpointer,
+             q_source: QNetwork | None = None, g_target: nn.Module | None = None,
+             progress: bool = True) -> TrainResult:
+    """Learn on the target task from the arm's starting network; the curve has games played."""
+    cfg = arm_settings(params, arm)
+    if cfg.algo == "pqn":
+        from ktrl.pqn import train_pqn as train
+    else:
+        from ktrl.dqn import train_dqn as train
+    net = arm_network(arm, q_source, g_target)
+    return train(cfg, params.env, params.seed + 20_000, device, ckpt, progress, net=net,
+                 transform=params.target.transform)
+
+
+def steps_to_threshold(curve: list[dict[str, Any]], threshold: float, window: int = 20) -> int | None:
+    """The step of the first curve point whose last-`window`-games mean reaches `threshold`,
+    counting only points with a full window of games; None if none does."""
+    for point in curve:
+        if point["games"] >= window and not math.isnan(point["reward"]) and point["reward"] >= threshold:
+            return int(point["step"])
+    return None
+
+
+def compare_arms(curves: dict[str, list[dict[str, Any]]], threshold: float, budget: int,
+                 window: int = 20) -> dict[str, Any]:
+    """metrics/finetune.json: steps to threshold per arm and the training time saved by transfer.
+
+    An arm that never reaches the threshold is censored at the budget; the reduction is then a
+    bound, and `scratch_censored` says so.
+    """
+    steps = {arm: steps_to_threshold(curves[arm], threshold, window) for arm in ARMS}
+    full = {arm: [p for p in curves[arm] if p["games"] >= window] for arm in ARMS}
+    first = {arm: (full[arm][0]["reward"] if full[arm] else None) for arm in ARMS}
+    last = {arm: (full[arm][-1]["reward"] if full[arm] else None) for arm in ARMS}
+    t, s = steps["transfer"], steps["scratch"]
+    reduction = None
+    if t is not None:
+        reduction = round(1.0 - t / (s if s is not None else budget), 4)
+    by_step = {arm: {p["step"]: p["reward"] for p in full[arm]} for arm in ARMS}
+    shared = sorted(set(by_step["transfer"]) & set(by_step["scratch"]))
+    ahead = bool(shared) and all(by_step["transfer"][k] > by_step["scratch"][k] for k in shared)
+    out: dict[str, Any] = {"threshold": threshold, "window_games": window, "budget_steps": budget}
+    for arm in ARMS:
+        out[f"steps_to_threshold_{arm}"] = steps[arm]
+    out["training_time_reduction"] = reduction
+    out["scratch_censored"] = s is None
+    for arm in ARMS:
+        out[f"first_window_reward_{arm}"] = first[arm]
+    for arm in ARMS:
+        out[f"final_window_reward_{arm}"] = last[arm]
+    out["transfer_ahead_of_scratch_at_every_point"] = ahead
+    return out

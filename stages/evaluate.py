@@ -1,0 +1,32 @@
+"""Stage evaluate: the transferred policy argmax_a Q_S(G_T(s), a) on the target task over many
+games, beside the random policy, Q_S without the correspondence, and Q_S on its own task."""
+
+from __future__ import annotations
+
+from ktrl.cli import run_stage, stage_parser
+from ktrl.config import load_params
+from ktrl.correspondence import load_generator
+from ktrl.evaluation import evaluate_policies, summarize
+from ktrl.io import write_json
+from ktrl.modelio import load_qnetwork
+from ktrl.runtime import resolve_device, seed_everything
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = stage_parser(__doc__)
+    parser.add_argument("--q-source", required=True)
+    parser.add_argument("--g-target", required=True)
+    parser.add_argument("--metrics", required=True)
+    args = parser.parse_args(argv)
+    params = load_params(args.params)
+    device = resolve_device(params.device)
+    seed_everything(params.seed)
+    q_net, _ = load_qnetwork(args.q_source, device)
+    g_t = load_generator(args.g_target, device)
+    # Seeds unlike those of training and of the evaluations during correspondence learning.
+    scores = evaluate_policies(params, q_net, g_t, device, params.seed + 30_000)
+    write_json(args.metrics, summarize(scores, params))
+
+
+if __name__ == "__main__":
+    run_stage(main)

@@ -1,0 +1,56 @@
+"""Stage finetune_<arm>: learn the target task from the arm's start (transfer: Q_S∘G_T with G_T
+fixed; naive: Q_S; scratch: a new network) on one budget; write the model and the curve."""
+
+from __future__ import annotations
+
+from ktrl.checkpoint import Checkpointer
+from ktrl.cli import run_stage, stage_parser
+from ktrl.config import load_params, section_dict
+from ktrl.correspondence import load_generator
+from ktrl.finetune import ARMS, finetune
+from ktrl.io import write_csv, write_json
+from ktrl.modelio import load_qnetwork, save_qnetwork
+from ktrl.runtime import resolve_device, seed_everything
+
+CURVE_COLUMNS = ["step", "games", "reward", "seconds", "eps", "loss"]
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = stage_parser(__doc__)
+    parser.add_argument("--arm", choices=ARMS, required=True)
+    parser.add_argument("--q-source", help="the source Q-network (arms transfer and naive)")
+    parser.add_argument("--g-target", help="the target generator G_T (arm transfer)")
+    parser.add_argument("--model", required=True)
+    parser.add_argument("--metrics", required=True)
+    parser.add_argument("--curve", required=True)
+    args = parser.parse_args(argv)
+    if args.arm != "scratch" and not args.q_source:
+        parser.error(f"--arm {args.arm} needs --q-source")
+    if args.arm == "transfer" and not args.g_target:
+        parser.error("--arm transfer needs --g-target")
+    params = load_params(args.params)
+    device = resolve_device(params.device)
+    seed_everything(params.seed)
+    q_net = load_qnetwork(args.q_source, device)[0] if args.q_source else None
+    g_t = load_generator(args.g_target, device) if args.arm == "transfer" else None
+    key = {"arm": args.arm, "seed": params.seed, "env": section_dict(params.env),
+           "source": section_dict(params.source), "target": section_dict(params.target),
+           "finetune": section_dict(params.finetune)}
+    deps = [d for d in (args.q_source, args.g_target if args.arm == "transfer" else None) if d]
+    ckpt = Checkpointer(f"finetune_{args.arm}", key, deps)
+    result = finetune(params, args.arm, device, ckpt, q_net, g_t)
+    q_part = result.net.q if args.arm == "transfer" else result.net
+    curve = [p for p in result.log.curve if p["games"] > 0]
+    metrics = {"arm": args.arm, "env_steps": result.log.steps, "games": result.log.games,
+               "final_window_reward": curve[-1]["reward"] if curve else None,
+               "wall_seconds": round(result.log.seconds, 1),
+               "input": "G_T(s)" if args.arm == "transfer" else "s"}
+    save_qnetwork(args.model, q_part, {"game": params.env.game, "transform": params.target.transform,
+                                       **metrics})
+    write_csv(args.curve, curve, CURVE_COLUMNS)
+    write_json(args.metrics, metrics)
+    ckpt.clear()
+
+
+if __name__ == "__main__":
+    run_stage(main)
