@@ -7,6 +7,7 @@ from ktrl.collect import collect_memory
 from ktrl.config import load_params
 from ktrl.io import dir_bytes, write_json
 from ktrl.memory import write_memory
+from ktrl.resources import memory_store_bytes, require_free_disk
 from ktrl.runtime import resolve_device, seed_everything
 
 
@@ -18,6 +19,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--model", help="Q_S, for the source memory")
     args = parser.parse_args(argv)
     params = load_params(args.params)
+    require_free_disk(args.out, memory_store_bytes(params.memory.transitions), f"the {args.role} memory")
     device = resolve_device(params.device)
     seed_everything(params.seed)
     data, attrs, scores = collect_memory(params, args.role, device, args.model)

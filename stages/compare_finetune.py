@@ -11,6 +11,7 @@ from ktrl.config import load_params
 from ktrl.errors import KtError
 from ktrl.finetune import ARMS, compare_arms
 from ktrl.io import write_json
+from ktrl.resources import MB, require_free_disk
 
 
 def read_curve(path: str) -> list[dict]:
@@ -33,6 +34,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--metrics", required=True)
     args = parser.parse_args(argv)
     params = load_params(args.params)
+    require_free_disk(args.metrics, MB, "compare_finetune")
     curves = {arm: read_curve(getattr(args, arm)) for arm in ARMS}
     write_json(args.metrics, compare_arms(curves, params.finetune.threshold, params.finetune.total_steps))
 

@@ -9,6 +9,7 @@ from ktrl.correspondence import load_generator
 from ktrl.evaluation import evaluate_policies, summarize
 from ktrl.io import write_json
 from ktrl.modelio import load_qnetwork
+from ktrl.resources import MB, require_free_disk
 from ktrl.runtime import resolve_device, seed_everything
 
 
@@ -19,6 +20,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--metrics", required=True)
     args = parser.parse_args(argv)
     params = load_params(args.params)
+    require_free_disk(args.metrics, MB, "evaluate")
     device = resolve_device(params.device)
     seed_everything(params.seed)
     q_net, _ = load_qnetwork(args.q_source, device)

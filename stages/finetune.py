@@ -10,6 +10,7 @@ from ktrl.correspondence import load_generator
 from ktrl.finetune import ARMS, finetune
 from ktrl.io import write_csv, write_json
 from ktrl.modelio import load_qnetwork, save_qnetwork
+from ktrl.resources import MODEL_STAGE_BYTES, require_free_disk
 from ktrl.runtime import resolve_device, seed_everything
 
 CURVE_COLUMNS = ["step", "games", "reward", "seconds", "eps", "loss"]
@@ -29,6 +30,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.arm == "transfer" and not args.g_target:
         parser.error("--arm transfer needs --g-target")
     params = load_params(args.params)
+    require_free_disk(args.model, MODEL_STAGE_BYTES, f"finetune_{args.arm}")
     device = resolve_device(params.device)
     seed_everything(params.seed)
     q_net = load_qnetwork(args.q_source, device)[0] if args.q_source else None

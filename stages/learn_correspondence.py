@@ -14,6 +14,7 @@ from ktrl.images import save_png
 from ktrl.io import atomic_path, write_csv, write_json
 from ktrl.memory import read_memory
 from ktrl.modelio import load_qnetwork
+from ktrl.resources import MODEL_STAGE_BYTES, require_free_disk
 from ktrl.runtime import resolve_device, seed_everything
 
 
@@ -24,6 +25,7 @@ def main(argv: list[str] | None = None) -> None:
         parser.add_argument("--" + name.replace("_", "-"), dest=name, required=True)
     args = parser.parse_args(argv)
     params = load_params(args.params)
+    require_free_disk(args.model, MODEL_STAGE_BYTES, "learn_correspondence")
     device = resolve_device(params.device)
     seed_everything(params.seed)
     q_net, _ = load_qnetwork(args.q_source, device)

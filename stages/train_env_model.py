@@ -12,6 +12,7 @@ from ktrl.env_model import EnvModelSettings, save_env_model, split_indices, trai
 from ktrl.images import frames_grid, save_png
 from ktrl.io import write_json
 from ktrl.memory import read_memory
+from ktrl.resources import MODEL_STAGE_BYTES, require_free_disk
 from ktrl.runtime import resolve_device, seed_everything
 
 
@@ -23,6 +24,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--strip", required=True)
     args = parser.parse_args(argv)
     params = load_params(args.params)
+    require_free_disk(args.model, MODEL_STAGE_BYTES, "train_env_model")
     device = resolve_device(params.device)
     seed_everything(params.seed)
     data, attrs = read_memory(args.memory, expect={"role": "source"})

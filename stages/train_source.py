@@ -7,6 +7,7 @@ from ktrl.cli import run_stage, stage_parser
 from ktrl.config import load_params, section_dict
 from ktrl.io import write_csv, write_json
 from ktrl.modelio import save_qnetwork
+from ktrl.resources import MODEL_STAGE_BYTES, require_free_disk
 from ktrl.runtime import resolve_device, seed_everything
 from ktrl.source import train_source
 
@@ -20,6 +21,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--curve", required=True)
     args = parser.parse_args(argv)
     params = load_params(args.params)
+    require_free_disk(args.model, MODEL_STAGE_BYTES, "train_source")
     device = resolve_device(params.device)
     seed_everything(params.seed)
     key = {"seed": params.seed, "env": section_dict(params.env), "source": section_dict(params.source)}

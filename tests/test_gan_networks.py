@@ -64,3 +64,20 @@ def test_rotation_generator_recovers_a_known_rotation_of_synthetic_frames():
         loss.backward()
         opt.step()
     assert abs(g.degrees - 30.0) < 1.0
+
+
+def test_rotation_in_eval_mode_is_the_exact_quarter_turn_when_near_it():
+    """Nearest sampling in eval mode: within a quarter degree of -90, the frame is exactly
+    np.rot90 (clockwise as displayed), no blur; training mode stays bilinear (differentiable)."""
+    import numpy as np
+
+    from ktrl.gan_networks import RotationGenerator
+
+    x = torch.rand(2, 4, 84, 84)
+    want = torch.from_numpy(np.rot90(x.numpy(), -1, axes=(-2, -1)).copy())
+    for degrees in (-90.0, -89.8, -90.2):
+        g = RotationGenerator(degrees).eval()
+        inner = (slice(None), slice(None), slice(1, -1), slice(1, -1))
+        torch.testing.assert_close(g(x)[inner], want[inner], rtol=0, atol=0)
+    g = RotationGenerator(-89.8).train()
+    assert not torch.equal(g(x)[:, :, 1:-1, 1:-1], want[:, :, 1:-1, 1:-1])

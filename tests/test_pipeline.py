@@ -16,7 +16,10 @@ from conftest import read_json, run
 from ktrl.memory import read_memory
 
 STAGES = ["train_source", "collect_source_memory", "collect_target_memory", "train_env_model",
-          "learn_correspondence"]
+          "learn_correspondence", "evaluate", "finetune_transfer", "finetune_naive", "finetune_scratch",
+          "compare_finetune"]
+# What a lambda changes: the correspondence and what is downstream of it, never the baselines.
+LAMBDA_STAGES = ["learn_correspondence", "evaluate", "finetune_transfer", "compare_finetune"]
 
 
 def _ran(stdout: str) -> list[str]:
@@ -49,15 +52,37 @@ def test_repro_then_noop_then_lambda_experiment(repo: Path):
     env_model = read_json(repo / "metrics/env_model.json")
     assert {"val_l1", "copy_baseline_val_l1", "action_sensitivity_l1"} <= set(env_model)
 
+    evaluation = read_json(repo / "metrics/evaluate.json")
+    for key in ("transfer_mean_reward", "transfer_ci95", "random_mean_reward",
+                "no_correspondence_mean_reward", "source_mean_reward", "games", "transfer_ratio"):
+        assert key in evaluation
+    assert evaluation["games"] == 2
+    comparison = read_json(repo / "metrics/finetune.json")
+    for key in ("threshold", "steps_to_threshold_transfer", "steps_to_threshold_scratch",
+                "steps_to_threshold_naive", "training_time_reduction"):
+        assert key in comparison
+    for arm in ("transfer", "naive", "scratch"):
+        assert read_json(repo / f"metrics/finetune_{arm}.json")["env_steps"] == 512
+
     second = run(["dvc", "repro"], repo)
     assert _ran(second.stdout) == []
 
     run(["git", "add", "-A"], repo)
     run(["git", "commit", "-qm", "run"], repo)
-    exp = run(["dvc", "exp", "run", "-S", "lambda_q=1"], repo)
-    assert _ran(exp.stdout) == ["learn_correspondence"]
+    # Two lambda values as experiments: the correspondence's figures differ, upstream ones do not.
+    exp_a = run(["dvc", "exp", "run", "-n", "q1", "-S", "lambda_q=1"], repo)
+    assert _ran(exp_a.stdout) == LAMBDA_STAGES
+    exp_b = run(["dvc", "exp", "run", "-n", "m0", "-S", "lambda_m=0"], repo)
+    assert _ran(exp_b.stdout) == LAMBDA_STAGES
     shown = json.loads(run(["dvc", "exp", "show", "--json"], repo).stdout)
-    assert shown  # the experiment is recorded
+    exps = {e["name"]: e["data"]["metrics"] for row in shown for e in row.get("experiments") or []
+            for e in e.get("revs", [])}
+    assert {"q1", "m0"} <= set(exps)
+    corr = {n: exps[n]["metrics/correspondence.json"]["data"] for n in ("q1", "m0")}
+    losses = [f"final_loss_{t}" for t in ("gan", "cyc", "q", "m", "d")]
+    assert [corr["q1"][k] for k in losses] != [corr["m0"][k] for k in losses]
+    for upstream in ("metrics/source.json", "metrics/env_model.json", "metrics/finetune_scratch.json"):
+        assert exps["q1"][upstream]["data"] == exps["m0"][upstream]["data"]
 
     # The target memory does not depend on Q_S: changing the source agent does not recollect it.
     params = yaml.safe_load((repo / "params.yaml").read_text())
@@ -65,7 +90,8 @@ def test_repro_then_noop_then_lambda_experiment(repo: Path):
     (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     third = run(["dvc", "repro"], repo)
     assert _ran(third.stdout) == ["train_source", "collect_source_memory", "train_env_model",
-                                  "learn_correspondence"]
+                                  "learn_correspondence", "evaluate", "finetune_transfer",
+                                  "finetune_naive", "finetune_scratch", "compare_finetune"]
 
 
 def test_killed_training_resumes_from_its_checkpoint(repo: Path):
@@ -156,3 +182,54 @@ def test_killed_correspondence_resumes_from_its_checkpoint(repo: Path):
     assert resumed, out.stderr
     assert 0 < int(resumed[0].split("step ")[1].split()[0]) < 200
     assert read_json(repo / "metrics/correspondence.json")["steps"] == 200
+
+
+def test_ctrl_c_saves_a_checkpoint_and_exits_non_zero(repo: Path):
+    params = yaml.safe_load((repo / "params.yaml").read_text())
+    params["source"].update(total_steps=10_000_000, checkpoint_seconds=1e6)  # only Ctrl-C saves
+    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    cmd = [sys.executable, "stages/train_source.py", "--model", "models/q_source.pt",
+           "--metrics", "metrics/source.json", "--curve", "metrics/plots/source_curve.csv"]
+    proc = subprocess.Popen(cmd, cwd=repo, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "DVC_NO_ANALYTICS": "1"}, start_new_session=True)
+    time.sleep(15)  # well into training: start-up takes a few seconds
+    assert proc.poll() is None
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted: checkpoint saved" in err
+    states = list((repo / ".checkpoints").glob("train_source-*/state.pt"))
+    assert len(states) == 1
+    import torch
+
+    assert torch.load(states[0], weights_only=False)["update"] > 0
+    assert not (repo / "models/q_source.pt").exists() and not (repo / "metrics/source.json").exists()
+
+
+def test_killed_finetune_resumes_from_its_checkpoint(repo: Path):
+    run(["dvc", "repro", "learn_correspondence"], repo)
+    params = yaml.safe_load((repo / "params.yaml").read_text())
+    params["finetune"]["total_steps"] = 6144
+    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    cmd = [sys.executable, "stages/finetune.py", "--arm", "transfer", "--q-source", "models/q_source.pt",
+           "--g-target", "models/g_target.pt", "--model", "models/q_finetune_transfer.pt",
+           "--metrics", "metrics/finetune_transfer.json", "--curve", "metrics/plots/finetune_transfer.csv"]
+    proc = subprocess.Popen(cmd, cwd=repo, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    deadline = time.time() + 300
+    found = False
+    while time.time() < deadline and proc.poll() is None:
+        if list((repo / ".checkpoints").glob("finetune_transfer-*/state.pt")):
+            time.sleep(1.0)
+            found = True
+            break
+        time.sleep(0.2)
+    assert found, "no checkpoint appeared"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (repo / "metrics/finetune_transfer.json").exists()
+    out = run(["dvc", "repro", "finetune_transfer"], repo)
+    resumed = [line for line in out.stderr.splitlines() if "resuming" in line]
+    assert resumed, out.stderr
+    assert 0 < int(resumed[0].split("step ")[1].split()[0]) < 6144
+    assert read_json(repo / "metrics/finetune_transfer.json")["env_steps"] == 6144

@@ -7,9 +7,12 @@ the stage has written its outputs.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import shutil
+import sys
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -57,3 +60,15 @@ class Checkpointer:
 
     def clear(self) -> None:
         shutil.rmtree(self.dir, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def saved_on_interrupt(save: Callable[[], None]) -> Iterator[None]:
+    """Ctrl-C (KeyboardInterrupt) inside the block saves a checkpoint first, then propagates
+    (the stage exits non-zero; the next run resumes from the checkpoint)."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        save()
+        print("interrupted: checkpoint saved", file=sys.stderr)
+        raise

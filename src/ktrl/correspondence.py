@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ktrl.checkpoint import Checkpointer
+from ktrl.checkpoint import Checkpointer, saved_on_interrupt
 from ktrl.config import CorrespondenceConfig, Params
 from ktrl.envs import AtariEnvs
 from ktrl.gan_losses import cycle_loss, gan_loss, model_loss, q_loss, weighted_sum
@@ -303,41 +303,46 @@ def learn_correspondence(params: Params, q_net: QNetwork, env_model: nn.Module, 
         m.train()
     sums = dict.fromkeys((*TERMS, "total", "d"), 0.0)
     count = 0
-    while state["step"] < cfg.steps:
-        step = state["step"]
-        factor = lr_factor(step, cfg.steps, cfg.decay_fraction)
-        for opt in opts:
-            for group in opt.param_groups:
-                group["lr"] = group["base_lr"] * factor
-        out = update(models, opts, pools, sample_batch(mem_s, mem_t, cfg.batch_size, rng, device),
-                     q_net, env_model, weights, cfg)
-        for k, v in out.items():
-            sums[k] += v
-        count += 1
-        state["step"] = step = step + 1
-        rot = rotation_of(models.g_t)
-        extra = {"angle": rot.degrees} if rot is not None else {}
-        if step % cfg.log_every == 0 or step == cfg.steps:
-            state["loss_curve"].append({"step": step, **{k: round(v / count, 6) for k, v in sums.items()},
-                                        **({"angle_degrees": round(rot.degrees, 3)} if rot else {})})
-            sums, count = dict.fromkeys(sums, 0.0), 0
-        if step % cfg.eval_every == 0 or step == cfg.steps:
-            scores = evaluate_transfer(q_net, models.g_t, params, cfg.eval_games, cfg.eval_envs,
-                                       params.seed + 40_000 + step, device)
-            mean = float(np.mean(scores))
-            log.add_games(scores)
-            state["eval_curve"].append({"step": step, "eval_reward": round(mean, 3),
-                                        "seconds": round(log.seconds, 1), **extra})
-            state["strips"].append((step, strip_image(models.g_t, strip_frames.to(device))))
-            if mean > state["best"]:
-                state.update(best=mean, best_step=step,
-                             best_g_t={k: v.detach().clone() for k, v in models.g_t.state_dict().items()})
-        log.advance(1, total=out["total"], m=out["m"], **extra)
-        if log.seconds - last_save >= cfg.checkpoint_seconds or step == cfg.steps:
-            ckpt.save({**{n: getattr(models, n).state_dict() for n in ("g_s", "g_t", "d_s", "d_t")},
-                       "opts": [o.state_dict() for o in opts], "pools": [pools[0].images, pools[1].images],
-                       "log": log.state(), "rng": rng.bit_generator.state, "state": state})
-            last_save = log.seconds
+
+    def save() -> None:
+        ckpt.save({**{n: getattr(models, n).state_dict() for n in ("g_s", "g_t", "d_s", "d_t")},
+                   "opts": [o.state_dict() for o in opts], "pools": [pools[0].images, pools[1].images],
+                   "log": log.state(), "rng": rng.bit_generator.state, "state": state})
+
+    with saved_on_interrupt(save):
+        while state["step"] < cfg.steps:
+            step = state["step"]
+            factor = lr_factor(step, cfg.steps, cfg.decay_fraction)
+            for opt in opts:
+                for group in opt.param_groups:
+                    group["lr"] = group["base_lr"] * factor
+            out = update(models, opts, pools, sample_batch(mem_s, mem_t, cfg.batch_size, rng, device),
+                         q_net, env_model, weights, cfg)
+            for k, v in out.items():
+                sums[k] += v
+            count += 1
+            state["step"] = step = step + 1
+            rot = rotation_of(models.g_t)
+            extra = {"angle": rot.degrees} if rot is not None else {}
+            if step % cfg.log_every == 0 or step == cfg.steps:
+                state["loss_curve"].append({"step": step, **{k: round(v / count, 6) for k, v in sums.items()},
+                                            **({"angle_degrees": round(rot.degrees, 3)} if rot else {})})
+                sums, count = dict.fromkeys(sums, 0.0), 0
+            if step % cfg.eval_every == 0 or step == cfg.steps:
+                scores = evaluate_transfer(q_net, models.g_t, params, cfg.eval_games, cfg.eval_envs,
+                                           params.seed + 40_000 + step, device)
+                mean = float(np.mean(scores))
+                log.add_games(scores)
+                state["eval_curve"].append({"step": step, "eval_reward": round(mean, 3),
+                                            "seconds": round(log.seconds, 1), **extra})
+                state["strips"].append((step, strip_image(models.g_t, strip_frames.to(device))))
+                if mean > state["best"]:
+                    state.update(best=mean, best_step=step,
+                                 best_g_t={k: v.detach().clone() for k, v in models.g_t.state_dict().items()})
+            log.advance(1, total=out["total"], m=out["m"], **extra)
+            if log.seconds - last_save >= cfg.checkpoint_seconds or step == cfg.steps:
+                save()
+                last_save = log.seconds
     log.close()
     best = copy.deepcopy(models.g_t)
     best.load_state_dict(state["best_g_t"])

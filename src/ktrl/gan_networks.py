@@ -20,8 +20,12 @@ class RotationGenerator(nn.Module):
     """Rotates every frame of a stack by one learnable angle about the frame's centre.
 
     The angle starts at `init_degrees` (0 by default: the identity, no knowledge of the target).
-    Sampling is bilinear and the area rotated in from outside the frame is black, so gradients
-    reach the angle through the image.
+    While training, sampling is bilinear, so gradients reach the angle through the image; the area
+    rotated in from outside the frame is black. In eval mode (when the policy plays) sampling is
+    nearest-neighbour: bilinear sampling a quarter of a degree off blurs the 2-pixel ball, and
+    Q_S then lost whole games (measured: 16.1 over 10 games against 19.8 with nearest sampling,
+    at -89.75 degrees). Within about a quarter degree of a quarter turn, nearest sampling gives the
+    exact turned frame.
     """
 
     def __init__(self, init_degrees: float = 0.0):
@@ -40,7 +44,8 @@ class RotationGenerator(nn.Module):
         theta = torch.stack([torch.stack([c, -s, zero]), torch.stack([s, c, zero])])
         theta = theta.to(x.dtype).expand(x.shape[0], 2, 3)
         grid = F.affine_grid(theta, list(x.shape), align_corners=False)
-        return F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+        mode = "bilinear" if self.training else "nearest"
+        return F.grid_sample(x, grid, mode=mode, padding_mode="zeros", align_corners=False)
 
 
 def _norm(kind: str, c: int) -> nn.Module:

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ktrl.checkpoint import Checkpointer
+from ktrl.checkpoint import Checkpointer, saved_on_interrupt
 from ktrl.config import EnvConfig, SourceConfig
 from ktrl.envs import AtariEnvs, EpisodeTracker
 from ktrl.losses import q_lambda_returns
@@ -86,58 +86,65 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.de
     cut_buf = torch.empty(horizon, n, dtype=torch.bool)
     trunc_val = torch.zeros(horizon, n)
     loss_val = float("nan")
-    for update in range(start, num_updates):
-        frac_steps = update * batch
-        eps = linear_schedule(p.eps_start, p.eps_end, p.eps_decay_fraction * cfg.total_steps,
-                              frac_steps)
-        for group in opt.param_groups:
-            group["lr"] = p.lr * (1.0 - update / num_updates) if p.lr_decay else p.lr
-        net.eval()
-        trunc_val.zero_()
-        for t in range(horizon):
-            with torch.no_grad(), _autocast(cfg.bf16):
-                q = net(torch.from_numpy(obs).to(device)).float().cpu()
-            greedy = q.argmax(1).numpy()
-            explore = rng.random(n) < eps
-            actions = np.where(explore, rng.integers(0, n_actions, n), greedy)
-            step = envs.step(actions)
-            obs_buf[t], act_buf[t], val_buf[t] = obs, actions, q.max(1).values
-            rew_buf[t] = torch.from_numpy(np.sign(step.reward))
-            term_buf[t] = torch.from_numpy(step.terminated)
-            cut_buf[t] = torch.from_numpy(step.terminated | step.truncated)
-            trunc_only = step.truncated & ~step.terminated
-            if trunc_only.any():
-                trunc_val[t, torch.from_numpy(trunc_only)] = _max_q(
-                    net, step.final_obs[trunc_only], device, cfg.bf16)
-            log.add_games([ret for _, ret, _ in tracker.update(step.reward, cut_buf[t].numpy())])
-            obs = step.obs
-        val_buf[horizon] = _max_q(net, obs, device, cfg.bf16)
-        next_value = torch.where(cut_buf, trunc_val, val_buf[1:])
-        next_value = torch.where(term_buf, torch.zeros(()), next_value)
-        returns = q_lambda_returns(rew_buf, next_value, cut_buf, p.gamma, p.td_lambda)
+    done = start
 
-        net.train()
-        flat_obs = torch.from_numpy(obs_buf.reshape(batch, *obs_buf.shape[2:]))
-        flat_act = torch.from_numpy(act_buf.reshape(batch))
-        flat_ret = returns.reshape(batch)
-        for _ in range(p.epochs):
-            perm = torch.randperm(batch, generator=gen)
-            for i in range(0, batch, minibatch):
-                idx = perm[i:i + minibatch]
-                with _autocast(cfg.bf16):
-                    q = net(flat_obs[idx].to(device))
-                q_a = q.gather(1, flat_act[idx].to(device)[:, None]).squeeze(1)
-                loss = 0.5 * (q_a - flat_ret[idx].to(device)).pow(2).mean()
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(net.parameters(), p.max_grad_norm)
-                opt.step()
-                loss_val = float(loss.detach())
-        log.advance(batch, eps=eps, loss=loss_val)
-        if log.seconds - last_save >= cfg.checkpoint_seconds or update + 1 == num_updates:
-            ckpt.save({"net": net.state_dict(), "opt": opt.state_dict(), "log": log.state(),
-                       "rng": rng.bit_generator.state, "gen": gen.get_state(), "update": update + 1})
-            last_save = log.seconds
+    def save() -> None:  # the state after `done` finished updates
+        ckpt.save({"net": net.state_dict(), "opt": opt.state_dict(), "log": log.state(),
+                   "rng": rng.bit_generator.state, "gen": gen.get_state(), "update": done})
+
+    with saved_on_interrupt(save):
+        for update in range(start, num_updates):
+            frac_steps = update * batch
+            eps = linear_schedule(p.eps_start, p.eps_end, p.eps_decay_fraction * cfg.total_steps,
+                                  frac_steps)
+            for group in opt.param_groups:
+                group["lr"] = p.lr * (1.0 - update / num_updates) if p.lr_decay else p.lr
+            net.eval()
+            trunc_val.zero_()
+            for t in range(horizon):
+                with torch.no_grad(), _autocast(cfg.bf16):
+                    q = net(torch.from_numpy(obs).to(device)).float().cpu()
+                greedy = q.argmax(1).numpy()
+                explore = rng.random(n) < eps
+                actions = np.where(explore, rng.integers(0, n_actions, n), greedy)
+                step = envs.step(actions)
+                obs_buf[t], act_buf[t], val_buf[t] = obs, actions, q.max(1).values
+                rew_buf[t] = torch.from_numpy(np.sign(step.reward))
+                term_buf[t] = torch.from_numpy(step.terminated)
+                cut_buf[t] = torch.from_numpy(step.terminated | step.truncated)
+                trunc_only = step.truncated & ~step.terminated
+                if trunc_only.any():
+                    trunc_val[t, torch.from_numpy(trunc_only)] = _max_q(
+                        net, step.final_obs[trunc_only], device, cfg.bf16)
+                log.add_games([ret for _, ret, _ in tracker.update(step.reward, cut_buf[t].numpy())])
+                obs = step.obs
+            val_buf[horizon] = _max_q(net, obs, device, cfg.bf16)
+            next_value = torch.where(cut_buf, trunc_val, val_buf[1:])
+            next_value = torch.where(term_buf, torch.zeros(()), next_value)
+            returns = q_lambda_returns(rew_buf, next_value, cut_buf, p.gamma, p.td_lambda)
+
+            net.train()
+            flat_obs = torch.from_numpy(obs_buf.reshape(batch, *obs_buf.shape[2:]))
+            flat_act = torch.from_numpy(act_buf.reshape(batch))
+            flat_ret = returns.reshape(batch)
+            for _ in range(p.epochs):
+                perm = torch.randperm(batch, generator=gen)
+                for i in range(0, batch, minibatch):
+                    idx = perm[i:i + minibatch]
+                    with _autocast(cfg.bf16):
+                        q = net(flat_obs[idx].to(device))
+                    q_a = q.gather(1, flat_act[idx].to(device)[:, None]).squeeze(1)
+                    loss = 0.5 * (q_a - flat_ret[idx].to(device)).pow(2).mean()
+                    opt.zero_grad(set_to_none=True)
+                    loss.backward()
+                    torch.nn.utils.clip_grad_norm_(net.parameters(), p.max_grad_norm)
+                    opt.step()
+                    loss_val = float(loss.detach())
+            log.advance(batch, eps=eps, loss=loss_val)
+            done = update + 1
+            if log.seconds - last_save >= cfg.checkpoint_seconds or done == num_updates:
+                save()
+                last_save = log.seconds
     envs.close()
     log.close()
     return TrainResult(net.eval(), log)

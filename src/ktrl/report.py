@@ -1,0 +1,256 @@
+"""The report: PNG figures and the README's results table, from metrics/ and the plot data.
+
+    python -m ktrl.report collect   snapshot every named DVC experiment (`dvc exp show --json`)
+                                    into metrics/experiments/<name>.json, committed with git
+    python -m ktrl.report           render metrics/figures/*.png and the results table, and write
+                                    the table into README.md between its result markers
+
+The figures: the learning curves of the three fine-tuning arms against games played (the paper's
+final figures), the evaluation reward during correspondence learning of the default run and of each
+experiment, the source agent's learning curve, and the last correspondence strip.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+from ktrl.errors import KtError
+from ktrl.io import atomic_path, write_json
+
+METRICS = Path("metrics")
+EXPERIMENTS = METRICS / "experiments"
+FIGURES = METRICS / "figures"
+README = Path("README.md")
+START, END = "<!-- results:start -->", "<!-- results:end -->"
+PARAM_KEYS = ("lambda_cyc", "lambda_q", "lambda_m", "target.transform", "correspondence.generator",
+              "correspondence.steps")
+METRIC_FILES = ("metrics/correspondence.json", "metrics/evaluate.json")
+
+# The paper's figures, read off by DESIGN.md: best reward of Q_S(G_T(s)) on the target.
+PAPER = {
+    ("identity", "all lambdas 1"): "about +19 within about 8k steps",
+    ("identity", "CycleGAN"): "about +19, then collapses",
+    ("identity", "GAN"): "-21 to -18",
+    ("rot90", "lambda_m 10"): "about +20 at about 39k steps",
+    ("rot90", "GAN"): "-21",
+    ("rot90", "CycleGAN"): "-21",
+    ("rot90", "ResNet, lambda_m 10"): "peaks near -15.6",
+}
+
+
+def read_csv(path: Path) -> list[dict[str, float]]:
+    if not path.is_file():
+        return []
+    with path.open() as fh:
+        return [{k: float(v) if v not in ("", "nan", "None") else float("nan") for k, v in row.items()}
+                for row in csv.DictReader(fh)]
+
+
+def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def collect_experiments(root: Path = Path(".")) -> list[str]:
+    """Write metrics/experiments/<name>.json for every named experiment of the current commit."""
+    proc = subprocess.run(["dvc", "exp", "show", "--json"], cwd=root, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise KtError(f"dvc exp show failed: {proc.stderr.strip().splitlines()[-1] if proc.stderr else ''}")
+    names = []
+    for row in json.loads(proc.stdout):
+        for exp in row.get("experiments") or []:
+            for rev in exp.get("revs", []):
+                name, data = rev.get("name"), rev.get("data") or {}
+                if not name:
+                    continue
+                params = _flat((data.get("params") or {}).get("params.yaml", {}).get("data", {}))
+                metrics = {f: (data.get("metrics") or {}).get(f, {}).get("data") for f in METRIC_FILES}
+                curve = subprocess.run(["git", "show", f"{rev['rev']}:metrics/plots/correspondence_eval.csv"],
+                                       cwd=root, capture_output=True, text=True).stdout
+                write_json(root / EXPERIMENTS / f"{name}.json", {
+                    "name": name, "rev": rev["rev"], "params": {k: params.get(k) for k in PARAM_KEYS},
+                    "correspondence": metrics["metrics/correspondence.json"],
+                    "evaluate": metrics["metrics/evaluate.json"],
+                    "eval_curve": list(csv.DictReader(curve.splitlines())) if curve else []})
+                names.append(name)
+    return names
+
+
+def _label(params: dict[str, Any]) -> str:
+    lc, lq, lm = (float(params.get(k) or 0) for k in ("lambda_cyc", "lambda_q", "lambda_m"))
+    gen = params.get("correspondence.generator")
+    if lc == lq == lm == 0:
+        kind = "GAN"
+    elif lq == lm == 0:
+        kind = "CycleGAN"
+    elif lc == lq == lm == 1:
+        kind = "all lambdas 1"
+    else:
+        kind = (f"lambda_m {lm:g}" + (f", lambda_q {lq:g}" if lq else "")
+                + (f", lambda_cyc {lc:g}" if lc else ""))
+    return ("ResNet, " + kind) if gen == "resnet" and params.get("target.transform") != "identity" else kind
+
+
+def _fmt(x: Any, digits: int = 1) -> str:
+    if x is None:
+        return "–"
+    if isinstance(x, float):
+        return f"{x:.{digits}f}"
+    return str(x)
+
+
+def load_rows() -> list[dict[str, Any]]:
+    """The default run (from metrics/ and params.yaml) and every collected experiment."""
+    import yaml
+
+    rows = []
+    params = _flat(yaml.safe_load(Path("params.yaml").read_text()))
+    corr, ev = (json.loads(p.read_text()) if p.is_file() else None
+                for p in (METRICS / "correspondence.json", METRICS / "evaluate.json"))
+    if corr:
+        rows.append({"name": "default (dvc repro)", "params": {k: params.get(k) for k in PARAM_KEYS},
+                     "correspondence": corr, "evaluate": ev,
+                     "eval_curve": read_csv(METRICS / "plots/correspondence_eval.csv")})
+    for path in sorted(EXPERIMENTS.glob("*.json")):
+        rows.append(json.loads(path.read_text()))
+    return rows
+
+
+def results_table(rows: list[dict[str, Any]]) -> str:
+    head = ("| run | target | generator | lambdas (cyc, q, m) | best eval reward (5 games) | at step "
+            "| angle | transfer reward (30 games) ± 95% CI | transfer ratio | wall s | paper |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|")
+    lines = [head]
+    for r in rows:
+        p, c, e = r["params"], r.get("correspondence") or {}, r.get("evaluate") or {}
+        label = _label(p)
+        transfer = (f"{_fmt(e.get('transfer_mean_reward'))} ± {_fmt(e.get('transfer_ci95'))}"
+                    if e else "–")
+        lines.append("| " + " | ".join([
+            r["name"], str(p.get("target.transform")), str(p.get("correspondence.generator")),
+            f"{_fmt(p.get('lambda_cyc'), 0)}, {_fmt(p.get('lambda_q'), 0)}, {_fmt(p.get('lambda_m'), 0)}",
+            _fmt(c.get("best_eval_reward")), _fmt(c.get("best_step")),
+            _fmt(c.get("angle_degrees")) if c.get("angle_degrees") is not None else "–",
+            transfer, _fmt(e.get("transfer_ratio"), 2), _fmt(c.get("wall_seconds"), 0),
+            PAPER.get((str(p.get("target.transform")), label), "–")]) + " |")
+    return "\n".join(lines)
+
+
+def finetune_table() -> str:
+    path = METRICS / "finetune.json"
+    if not path.is_file():
+        return ""
+    f = json.loads(path.read_text())
+    lines = [f"Fine-tuning on rotated Pong, {f['budget_steps']:,} agent steps per arm, threshold "
+             f"{f['threshold']:g} (mean of the last {f['window_games']} games):", "",
+             "| arm | first 20 games | last 20 games | steps to threshold |", "|---|---|---|---|"]
+    for arm, name in (("transfer", "Q_S∘C, C fixed (transfer)"), ("naive", "Q_S without C (naive)"),
+                      ("scratch", "from scratch")):
+        steps = f.get(f"steps_to_threshold_{arm}")
+        lines.append(f"| {name} | {_fmt(f.get(f'first_window_reward_{arm}'))} | "
+                     f"{_fmt(f.get(f'final_window_reward_{arm}'))} | "
+                     f"{f'{steps:,}' if steps is not None else 'not reached'} |")
+    red = f.get("training_time_reduction")
+    lines += ["", f"training_time_reduction = 1 - transfer / scratch = **{_fmt(red, 3)}**"
+              + (" (scratch censored at the budget: a lower bound)" if f.get("scratch_censored") else "")]
+    return "\n".join(lines)
+
+
+def _save(fig, name: str) -> Path:
+    path = FIGURES / name
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, bbox_inches="tight", format="png")
+    return path
+
+
+def render_figures(rows: list[dict[str, Any]]) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = []
+    arms = {arm: read_csv(METRICS / f"plots/finetune_{arm}.csv") for arm in ("transfer", "naive", "scratch")}
+    if any(arms.values()):
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for arm, label, color in (("transfer", "Q_S∘C, C fixed (transfer)", "tab:green"),
+                                  ("naive", "Q_S without C (naive fine-tune)", "tab:orange"),
+                                  ("scratch", "from scratch", "tab:gray")):
+            pts = arms[arm]
+            ax.plot([p["games"] for p in pts], [p["reward"] for p in pts], label=label, color=color)
+        ax.set(xlabel="games played", ylabel="mean score of the last 20 games", ylim=(-21.5, 21.5),
+               title="Learning rotated Pong")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="lower right")
+        out.append(_save(fig, "finetune_curves.png"))
+        plt.close(fig)
+    if rows:
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for r in rows:
+            pts = [{k: float(v) for k, v in p.items()} for p in r.get("eval_curve") or []]
+            if pts:
+                ax.plot([p["step"] for p in pts], [p["eval_reward"] for p in pts], marker="o",
+                        label=f"{r['name']}: {r['params'].get('target.transform')}, {_label(r['params'])}")
+        ax.set(xlabel="correspondence updates", ylabel="mean score of Q_S(G_T(s)), 5 games",
+               ylim=(-21.5, 21.5), title="Playing the target task through the learned correspondence")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+        out.append(_save(fig, "correspondence_eval.png"))
+        plt.close(fig)
+    source = read_csv(METRICS / "plots/source_curve.csv")
+    if source:
+        fig, ax = plt.subplots(figsize=(7, 3.5))
+        ax.plot([p["step"] / 1e6 for p in source], [p["reward"] for p in source], color="tab:blue")
+        ax.set(xlabel="agent steps (millions)", ylabel="mean score of the last 20 games",
+               ylim=(-21.5, 21.5), title="train_source: Q_S learning Pong")
+        ax.grid(alpha=0.3)
+        out.append(_save(fig, "source_curve.png"))
+        plt.close(fig)
+    return out
+
+
+def write_readme_table(text: str, readme: Path = README) -> None:
+    body = readme.read_text()
+    if START not in body or END not in body:
+        raise KtError(f"{readme}: no {START} ... {END} markers to write the results table between")
+    head, rest = body.split(START, 1)
+    _, tail = rest.split(END, 1)
+    with atomic_path(readme) as tmp:
+        tmp.write_text(f"{head}{START}\n{text}\n{END}{tail}")
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("command", nargs="?", choices=["render", "collect"], default="render")
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "collect":
+            names = collect_experiments()
+            print(f"collected {len(names)} experiments: {', '.join(names)}")
+            return
+        rows = load_rows()
+        paths = render_figures(rows)
+        table = results_table(rows) + "\n\n" + finetune_table()
+        with atomic_path(METRICS / "results.md") as tmp:
+            tmp.write_text(table + "\n")
+        write_readme_table(table)
+        print("\n".join(str(p) for p in paths + [METRICS / "results.md", README]))
+    except KtError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,42 @@
+"""The same seed gives the same metrics, stage for stage; another seed gives others. CPU, torch's
+default threads for this machine, the same package versions (README: Determinism)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import yaml
+from conftest import run
+
+TIMING = ("seconds", "steps_per_second", "wall_seconds", "train_seconds")
+
+
+def _figures(repo: Path) -> dict[str, object]:
+    """Every metrics file with its timing keys dropped."""
+    out = {}
+    for path in sorted((repo / "metrics").glob("*.json")):
+        data = json.loads(path.read_text())
+        out[path.name] = {k: v for k, v in data.items() if not any(t in k for t in TIMING)}
+    return out
+
+
+def _copy_with_seed(repo: Path, dst: Path, seed: int) -> Path:
+    shutil.copytree(repo, dst)  # before any run: no outputs, no cache
+    params = yaml.safe_load((dst / "params.yaml").read_text())
+    params["seed"] = seed
+    (dst / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    return dst
+
+
+def test_same_seed_same_metrics_other_seed_other_metrics(repo: Path, tmp_path: Path):
+    twin = _copy_with_seed(repo, tmp_path / "twin", 0)
+    other = _copy_with_seed(repo, tmp_path / "other", 1)
+    figures = []
+    for r in (repo, twin, other):
+        run(["dvc", "repro", "learn_correspondence"], r)
+        figures.append(_figures(r))
+    assert figures[0] == figures[1]
+    assert figures[0]["source.json"] != figures[2]["source.json"]
+    assert figures[0]["correspondence.json"] != figures[2]["correspondence.json"]

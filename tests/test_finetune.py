@@ -1,0 +1,73 @@
+import dataclasses
+
+import pytest
+import torch
+from conftest import tiny_params
+
+from ktrl.checkpoint import Checkpointer
+from ktrl.config import Params, parse
+from ktrl.correspondence import build_generator
+from ktrl.finetune import CorrespondedQ, arm_settings, compare_arms, finetune, steps_to_threshold
+from ktrl.networks import QNetwork
+
+
+def _curve(rewards, games_per_point=10, every=100):
+    return [{"step": every * (i + 1), "games": games_per_point * (i + 1), "reward": r}
+            for i, r in enumerate(rewards)]
+
+
+def test_steps_to_threshold_needs_a_full_window():
+    curve = _curve([15.0, 12.0, 16.0, 20.0])  # 10, 20, 30, 40 games
+    assert steps_to_threshold(curve, 15.0) == 300  # the first point (10 games) does not count
+    assert steps_to_threshold(curve, 21.0) is None
+    assert steps_to_threshold(_curve([float("nan"), 15.0]), 15.0) == 200
+
+
+def test_compare_arms_by_hand():
+    curves = {"transfer": _curve([18.0, 19.0, 20.0, 20.0]),
+              "naive": _curve([-20.0, -19.0, -10.0, 5.0]),
+              "scratch": _curve([-21.0, -15.0, 0.0, 12.0])}
+    out = compare_arms(curves, threshold=10.0, budget=400)
+    assert out["steps_to_threshold_transfer"] == 200
+    assert out["steps_to_threshold_scratch"] == 400
+    assert out["steps_to_threshold_naive"] is None
+    assert out["training_time_reduction"] == 0.5
+    assert out["scratch_censored"] is False
+    assert out["first_window_reward_transfer"] == 19.0 and out["final_window_reward_scratch"] == 12.0
+    assert out["transfer_ahead_of_scratch_at_every_point"] is True
+    curves["scratch"] = _curve([-21.0, -15.0, 0.0, 5.0])  # scratch never gets there: a bound
+    out = compare_arms(curves, threshold=10.0, budget=400)
+    assert out["scratch_censored"] is True and out["training_time_reduction"] == 0.5
+
+
+def test_corresponded_q_keeps_g_fixed_and_in_eval_mode():
+    g = build_generator("rotation", 4, 1)
+    q = QNetwork(6, 0.25, True)
+    net = CorrespondedQ(g, q).train()
+    assert not g.training and q.training
+    obs = torch.randint(0, 256, (2, 4, 84, 84), dtype=torch.uint8)
+    net(obs).sum().backward()
+    assert g.angle.grad is None and all(w.grad is not None for w in q.parameters())
+    torch.testing.assert_close(net(obs), q(g(obs.float() / 255)))
+
+
+def test_pretrained_arms_explore_less_than_scratch():
+    params = parse(Params, tiny_params(), "params.yaml: ")
+    scratch, transfer = arm_settings(params, "scratch"), arm_settings(params, "transfer")
+    assert scratch.pqn == params.source.pqn and scratch.total_steps == params.finetune.total_steps
+    assert transfer.pqn == dataclasses.replace(params.source.pqn, eps_start=params.finetune.eps_start)
+
+
+@pytest.mark.parametrize("arm", ["transfer", "naive"])
+def test_finetune_learns_q_and_leaves_g_alone(tmp_path, arm):
+    params = parse(Params, tiny_params(), "params.yaml: ")
+    q = QNetwork(6, params.source.width, params.source.layer_norm)
+    g = build_generator("rotation", 4, 1)
+    with torch.no_grad():
+        g.angle.fill_(1.0)
+    q0 = [w.detach().clone() for w in q.parameters()]
+    result = finetune(params, arm, torch.device("cpu"), Checkpointer("t", {}, root=tmp_path), q,
+                      g if arm == "transfer" else None, progress=False)
+    assert result.log.steps >= params.finetune.total_steps
+    assert float(g.angle.detach()) == 1.0
+    assert any(not torch.equal(a, b) for a, b in zip(q0, q.parameters(), strict=True))
