@@ -95,3 +95,66 @@ def test_property_epsilon(value):
     else:
         with pytest.raises(ConfigError, match="memory.source_epsilon"):
             _parse(data)
+
+
+def _leaves(cls=Params, prefix=""):
+    """(dotted key, type, metadata) of every leaf field of the params configs."""
+    import dataclasses
+    import typing
+
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        tp = hints[f.name]
+        if dataclasses.is_dataclass(tp):
+            yield from _leaves(tp, f"{prefix}{f.name}.")
+        else:
+            yield f"{prefix}{f.name}", tp, f.metadata
+
+
+LEAVES = list(_leaves())
+
+
+def _valid(tp, meta, value) -> bool:
+    """The spec, independently of the parser: type, choices, finiteness and bounds."""
+    import math
+    import typing
+
+    if typing.get_origin(tp) is typing.Literal:
+        return value in typing.get_args(tp) and type(value) is type(typing.get_args(tp)[0])
+    if tp is bool:
+        return isinstance(value, bool)
+    if tp is str:
+        return isinstance(value, str) and value != ""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    if tp is int and not isinstance(value, int):
+        return False
+    if not math.isfinite(value):
+        return False
+    checks = {"gt": value > (meta["gt"] if meta["gt"] is not None else -math.inf),
+              "ge": value >= (meta["ge"] if meta["ge"] is not None else -math.inf),
+              "lt": value < (meta["lt"] if meta["lt"] is not None else math.inf),
+              "le": value <= (meta["le"] if meta["le"] is not None else math.inf)}
+    return all(checks.values())
+
+
+VALUES = st.one_of(st.integers(-10**7, 10**7), st.floats(allow_nan=True, allow_infinity=True),
+                   st.booleans(), st.none(), st.text(max_size=6),
+                   st.sampled_from(["pqn", "dqn", "rotation", "resnet", "lsgan", "rot90", "auto", "cpu"]),
+                   st.lists(st.integers(), max_size=2))
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.sampled_from(LEAVES), VALUES)
+def test_property_every_key_accepts_exactly_its_valid_values(leaf, value):
+    key, tp, meta = leaf
+    data = _with(key, value)
+    if _valid(tp, meta, value):
+        parsed = _parse(data)
+        node = parsed
+        for part in key.split("."):
+            node = getattr(node, part)
+        assert node == value
+    else:
+        with pytest.raises(ConfigError, match=f"params.yaml: {key.replace('.', '[.]')}: "):
+            _parse(data)

@@ -1,0 +1,51 @@
+"""The report renders figures and the results table from metrics files alone."""
+
+import json
+import os
+
+from PIL import Image
+
+from ktrl import report
+
+
+def _write(path, text):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+
+
+def test_report_renders_figures_and_the_readme_table(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    _write(tmp_path / "params.yaml", "lambda_cyc: 0.0\nlambda_q: 0.0\nlambda_m: 10.0\n"
+           "target: {transform: rot90}\ncorrespondence: {generator: rotation, steps: 1200}\n")
+    _write(tmp_path / "README.md", f"# x\n\n{report.START}\nSTALE\n{report.END}\n\ntail\n")
+    m = tmp_path / "metrics"
+    _write(m / "correspondence.json", json.dumps({"best_eval_reward": 20.6, "best_step": 200,
+                                                 "angle_degrees": -89.8, "wall_seconds": 283.0}))
+    _write(m / "evaluate.json", json.dumps({"transfer_mean_reward": 19.5, "transfer_ci95": 0.4,
+                                            "transfer_ratio": 0.98}))
+    _write(m / "plots/correspondence_eval.csv", "step,eval_reward\n200,20.6\n400,20.0\n")
+    _write(m / "plots/source_curve.csv", "step,games,reward\n1000,1,-21\n2000,3,-15\n")
+    for arm, r in (("transfer", 20), ("naive", -21), ("scratch", -20)):
+        _write(m / f"plots/finetune_{arm}.csv", f"step,games,reward\n100,20,{r}\n200,40,{r + 1}\n")
+    _write(m / "finetune.json", json.dumps({
+        "threshold": 10.0, "window_games": 20, "budget_steps": 200, "scratch_censored": True,
+        "training_time_reduction": 0.5, "steps_to_threshold_transfer": 100,
+        "steps_to_threshold_naive": None, "steps_to_threshold_scratch": None}))
+    _write(m / "experiments/exp1.json", json.dumps({
+        "name": "exp1", "params": {"lambda_cyc": 1, "lambda_q": 1, "lambda_m": 1,
+                                   "target.transform": "identity", "correspondence.generator": "resnet"},
+        "correspondence": {"best_eval_reward": 19.0, "best_step": 800}, "evaluate": None,
+        "eval_curve": [{"step": "400", "eval_reward": "5.0"}, {"step": "800", "eval_reward": "19.0"}]}))
+    report.main([])
+    for name in ("finetune_curves.png", "correspondence_eval.png", "source_curve.png"):
+        with Image.open(m / "figures" / name) as im:
+            assert im.size[0] > 400 and im.size[1] > 200
+    readme = (tmp_path / "README.md").read_text()
+    assert "STALE" not in readme and readme.endswith("tail\n")
+    table = readme.split(report.START)[1].split(report.END)[0]
+    row = "| default (dvc repro) | rot90 | rotation | 0, 0, 10 | 20.6 | 200 | -89.8 | 19.5 ± 0.4 | 0.98 |"
+    assert row in table
+    assert "| exp1 | identity | resnet | 1, 1, 1 | 19.0 | 800 |" in table
+    assert "about +19 within about 8k steps" in table  # the paper's figure beside Experiment 1
+    assert "not reached" in table and "lower bound" in table
+    assert os.path.isfile(m / "results.md")
