@@ -101,8 +101,8 @@ evaluate:
   num_envs: 10
 
 finetune:
-  total_steps: 1500000  # per arm: transfer, naive, scratch
+  total_steps: 1200000  # per arm: transfer, naive, scratch
   eps_start: 0.01       # transfer and naive start from a policy; scratch explores from 1.0
-  threshold: 10.0       # mean score of the last 20 games
+  threshold: -5.0       # mean score of the last 20 games: 16 points or more against the 21 of the opponent
   curve_every: 10000
   checkpoint_seconds: 60

@@ -41,13 +41,12 @@ def main(argv: list[str] | None = None) -> None:
     deps = [d for d in (args.q_source, args.g_target if args.arm == "transfer" else None) if d]
     ckpt = Checkpointer(f"finetune_{args.arm}", key, deps)
     result = finetune(params, args.arm, device, ckpt, q_net, g_t)
-    q_part = result.net.q if args.arm == "transfer" else result.net
     curve = [p for p in result.log.curve if p["games"] > 0]
     metrics = {"arm": args.arm, "env_steps": result.log.steps, "games": result.log.games,
                "final_window_reward": curve[-1]["reward"] if curve else None,
                "wall_seconds": round(result.log.seconds, 1),
                "input": "G_T(s)" if args.arm == "transfer" else "s"}
-    save_qnetwork(args.model, q_part, {"game": params.env.game, "transform": params.target.transform,
+    save_qnetwork(args.model, result.net, {"game": params.env.game, "transform": params.target.transform,
                                        **metrics})
     write_csv(args.curve, curve, CURVE_COLUMNS)
     write_json(args.metrics, metrics)

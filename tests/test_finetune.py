@@ -1,5 +1,6 @@
 import dataclasses
 
+import numpy as np
 import pytest
 import torch
 from conftest import tiny_params
@@ -7,7 +8,9 @@ from conftest import tiny_params
 from ktrl.checkpoint import Checkpointer
 from ktrl.config import Params, parse
 from ktrl.correspondence import build_generator
-from ktrl.finetune import CorrespondedQ, arm_settings, compare_arms, finetune, steps_to_threshold
+from ktrl.envs import AtariEnvs
+from ktrl.finetune import MappedEnvs, arm_settings, compare_arms, finetune, steps_to_threshold
+from ktrl.gan_networks import RotationGenerator
 from ktrl.networks import QNetwork
 
 
@@ -40,15 +43,22 @@ def test_compare_arms_by_hand():
     assert out["scratch_censored"] is True and out["training_time_reduction"] == 0.5
 
 
-def test_corresponded_q_keeps_g_fixed_and_in_eval_mode():
-    g = build_generator("rotation", 4, 1)
-    q = QNetwork(6, 0.25, True)
-    net = CorrespondedQ(g, q).train()
-    assert not g.training and q.training
-    obs = torch.randint(0, 256, (2, 4, 84, 84), dtype=torch.uint8)
-    net(obs).sum().backward()
-    assert g.angle.grad is None and all(w.grad is not None for w in q.parameters())
-    torch.testing.assert_close(net(obs), q(g(obs.float() / 255)))
+def test_mapped_envs_show_the_agent_g_of_the_target_frames():
+    """Through G = the inverse turn, rotated Pong looks exactly like Pong to the agent."""
+    params = parse(Params, tiny_params(), "params.yaml: ")
+    g = RotationGenerator(-90.0)
+    with AtariEnvs(params.env, 2, 3) as plain, AtariEnvs(params.env, 2, 3, "rot90") as turned:
+        mapped = MappedEnvs(turned, g, torch.device("cpu"))
+        assert not g.training and not g.angle.requires_grad
+        obs_plain, obs_mapped = plain.reset(), mapped.reset()
+        assert obs_mapped.dtype == np.uint8
+        inner = (slice(None), slice(None), slice(1, -1), slice(1, -1))
+        np.testing.assert_array_equal(obs_mapped[inner], obs_plain[inner])
+        for _ in range(5):
+            a = np.array([2, 3])
+            sp, sm = plain.step(a), mapped.step(a)
+            np.testing.assert_array_equal(sm.obs[inner], sp.obs[inner])
+            np.testing.assert_array_equal(sm.reward, sp.reward)
 
 
 def test_pretrained_arms_explore_less_than_scratch():

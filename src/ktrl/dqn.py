@@ -7,6 +7,7 @@ from __future__ import annotations
 import copy
 import math
 import sys
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -24,15 +25,19 @@ from ktrl.replay import ReplayMemory
 
 def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.device,
               ckpt: Checkpointer, progress: bool = True, net: nn.Module | None = None,
-              transform: str = "identity") -> TrainResult:
+              transform: str = "identity",
+              wrap_envs: Callable[[AtariEnvs], AtariEnvs] | None = None) -> TrainResult:
     """Learn a Q-network on the game seen through `transform`: a new QNetwork, or `net` (a
-    pretrained one, to fine-tune; parameters that do not require grad stay fixed)."""
+    pretrained one, to fine-tune; parameters that do not require grad stay fixed). `wrap_envs`
+    may put a fixed map between the environments and the agent (a correspondence)."""
     p = cfg.dqn
     rng = np.random.default_rng(seed)
     chunk = 1000  # agent steps between progress and checkpoint checks
     num_chunks = math.ceil(cfg.total_steps / chunk)
     envs = AtariEnvs(env_cfg, 1, seed, transform)
     n_actions = envs.n_actions
+    if wrap_envs is not None:
+        envs = wrap_envs(envs)
     net = (QNetwork(n_actions, cfg.width, cfg.layer_norm) if net is None else net).to(device)
     target = copy.deepcopy(net).eval()
     opt = torch.optim.RMSprop([w for w in net.parameters() if w.requires_grad], lr=p.lr)
@@ -51,6 +56,8 @@ def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.de
         print(f"resuming from checkpoint at step {log.steps}", file=sys.stderr)
         envs.close()
         envs = AtariEnvs(env_cfg, 1, seed + 7919 * start, transform)
+        if wrap_envs is not None:
+            envs = wrap_envs(envs)
     tracker = EpisodeTracker(1)
     obs = envs.reset()
     memory.start_game(obs[0])

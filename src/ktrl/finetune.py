@@ -2,7 +2,7 @@
 
 Three arms share one learner (the source agent's algorithm and settings, on the target task, on
 the same budget and seed):
-    transfer  Q_T(s) = Q_S(G_T(s)), G_T frozen; Q_S's weights keep learning
+    transfer  Q_T(s) = Q_S(G_T(s)), G_T frozen: the agent sees G_T(s), Q_S's weights keep learning
     naive     Q_S fine-tuned on target frames as they are, no correspondence
     scratch   a new Q-network, the source agent's recipe, exploration from epsilon_start = 1
 The pretrained arms start from a policy, so they explore with `finetune.eps_start` instead.
@@ -16,11 +16,13 @@ import dataclasses
 import math
 from typing import Any, Literal
 
+import numpy as np
 import torch
 from torch import nn
 
 from ktrl.checkpoint import Checkpointer
 from ktrl.config import Params, SourceConfig
+from ktrl.envs import AtariEnvs, Step
 from ktrl.networks import QNetwork, to_unit
 from ktrl.pqn import TrainResult
 
@@ -28,27 +30,41 @@ Arm = Literal["transfer", "naive", "scratch"]
 ARMS: tuple[Arm, ...] = ("transfer", "naive", "scratch")
 
 
-class CorrespondedQ(nn.Module):
-    """Q_T(s, a) = Q(G(s), a) with G frozen: no gradient reaches G's weights and G stays in eval
-    mode whatever mode the whole is put in. G runs in float32 outside any autocast, because the
-    transferred policy is sensitive to a fraction of a degree of rotation."""
+class MappedEnvs:
+    """The target task seen through a fixed correspondence: the agent observes G(s), not s.
 
-    def __init__(self, g: nn.Module, q: nn.Module):
-        super().__init__()
-        self.g, self.q = g, q
+    Acting with Q on G(s) and learning Q from G(s) is learning Q_T = Q∘G with G fixed. G is applied
+    once per observation (not again for every minibatch that replays it), in float32 outside any
+    autocast, in eval mode, and its output is stored as uint8 like every frame (exact for the
+    rotation generator, whose eval-mode output is the nearest input pixel).
+    """
+
+    def __init__(self, envs: AtariEnvs, g: nn.Module, device: torch.device):
+        self.envs, self.g, self.device = envs, g.eval(), device
         for w in self.g.parameters():
             w.requires_grad_(False)
-        self.g.eval()
+        self.num_envs, self.n_actions = envs.num_envs, envs.n_actions
 
-    def train(self, mode: bool = True) -> CorrespondedQ:
-        super().train(mode)
-        self.g.eval()
-        return self
+    def map(self, obs: np.ndarray) -> np.ndarray:
+        with torch.no_grad(), torch.autocast(self.device.type, enabled=False):
+            mapped = self.g(to_unit(torch.from_numpy(obs).to(self.device)))
+        return (mapped.clamp(0.0, 1.0) * 255.0).round().to(torch.uint8).cpu().numpy()
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        with torch.autocast(obs.device.type, enabled=False):
-            mapped = self.g(to_unit(obs).float())
-        return self.q(mapped)
+    def reset(self) -> np.ndarray:
+        return self.map(self.envs.reset())
+
+    def step(self, actions: np.ndarray) -> Step:
+        s = self.envs.step(actions)
+        obs = self.map(s.obs)
+        final = obs
+        done = s.terminated | s.truncated
+        if done.any():
+            final = obs.copy()
+            final[done] = self.map(s.final_obs[done])
+        return Step(obs, s.reward, s.terminated, s.truncated, final)
+
+    def close(self) -> None:
+        self.envs.close()
 
 
 def arm_settings(params: Params, arm: Arm) -> SourceConfig:
@@ -62,17 +78,18 @@ def arm_settings(params: Params, arm: Arm) -> SourceConfig:
                                dqn=dataclasses.replace(cfg.dqn, eps_start=f.eps_start))
 
 
-def arm_network(arm: Arm, q_source: QNetwork | None, g_target: nn.Module | None) -> nn.Module | None:
-    """The network an arm starts from (None: a new one)."""
+def arm_start(arm: Arm, q_source: QNetwork | None, g_target: nn.Module | None, device: torch.device):
+    """(the network an arm starts from, None for a new one; the map between environments and
+    agent, None for none)."""
     if arm == "scratch":
-        return None
+        return None, None
     if q_source is None:
         raise ValueError(f"arm {arm!r} needs the source Q-network")
     if arm == "naive":
-        return q_source
+        return q_source, None
     if g_target is None:
         raise ValueError("arm 'transfer' needs the target generator G_T")
-    return CorrespondedQ(g_target, q_source)
+    return q_source, lambda envs: MappedEnvs(envs, g_target, device)
 
 
 def finetune(params: Params, arm: Arm, device: torch.device, ckpt: Checkpointer,
@@ -84,9 +101,9 @@ def finetune(params: Params, arm: Arm, device: torch.device, ckpt: Checkpointer,
         from ktrl.pqn import train_pqn as train
     else:
         from ktrl.dqn import train_dqn as train
-    net = arm_network(arm, q_source, g_target)
+    net, wrap = arm_start(arm, q_source, g_target, device)
     return train(cfg, params.env, params.seed + 20_000, device, ckpt, progress, net=net,
-                 transform=params.target.transform)
+                 transform=params.target.transform, wrap_envs=wrap)
 
 
 def steps_to_threshold(curve: list[dict[str, Any]], threshold: float, window: int = 20) -> int | None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,9 +44,11 @@ def _max_q(net: QNetwork, obs: np.ndarray, device: torch.device, bf16: bool) -> 
 
 def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.device,
               ckpt: Checkpointer, progress: bool = True, net: nn.Module | None = None,
-              transform: str = "identity") -> TrainResult:
+              transform: str = "identity",
+              wrap_envs: Callable[[AtariEnvs], AtariEnvs] | None = None) -> TrainResult:
     """Learn a Q-network on the game seen through `transform`: a new QNetwork, or `net` (a
-    pretrained one, to fine-tune; parameters that do not require grad stay fixed)."""
+    pretrained one, to fine-tune; parameters that do not require grad stay fixed). `wrap_envs`
+    may put a fixed map between the environments and the agent (a correspondence)."""
     p = cfg.pqn
     n, horizon = p.num_envs, p.rollout_steps
     batch = n * horizon
@@ -72,6 +75,8 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.de
         print(f"resuming from checkpoint at step {log.steps}", file=sys.stderr)
     # A resumed run plays new games: the emulators' state is not part of the checkpoint.
     envs = AtariEnvs(env_cfg, n, seed + 7919 * start, transform)
+    if wrap_envs is not None:
+        envs = wrap_envs(envs)
     tracker = EpisodeTracker(n)
     obs = envs.reset()
     if progress:
