@@ -2,7 +2,7 @@
 # `make test` installs the test tools, then runs ruff and the test suite.
 PYTHON ?= python3
 
-.PHONY: install install-dev repro test bench
+.PHONY: install install-dev repro test bench report
 
 install:
 	$(PYTHON) -m pip install -q -e .
@@ -19,3 +19,6 @@ test: install-dev
 
 bench: install
 	$(PYTHON) -m ktrl.benchmark
+
+report: install
+	$(PYTHON) -m ktrl.report

@@ -3,8 +3,9 @@ games, beside the random policy, Q_S without the correspondence, and Q_S on its 
 
 from __future__ import annotations
 
+from ktrl.checkpoint import Checkpointer
 from ktrl.cli import run_stage, stage_parser
-from ktrl.config import load_params
+from ktrl.config import load_params, section_dict
 from ktrl.correspondence import load_generator
 from ktrl.evaluation import evaluate_policies, summarize
 from ktrl.io import write_json
@@ -26,8 +27,12 @@ def main(argv: list[str] | None = None) -> None:
     q_net, _ = load_qnetwork(args.q_source, device)
     g_t = load_generator(args.g_target, device)
     # Seeds unlike those of training and of the evaluations during correspondence learning.
-    scores = evaluate_policies(params, q_net, g_t, device, params.seed + 30_000)
+    key = {"seed": params.seed, "env": section_dict(params.env), "target": section_dict(params.target),
+           "evaluate": section_dict(params.evaluate)}
+    ckpt = Checkpointer("evaluate", key, [args.q_source, args.g_target])
+    scores = evaluate_policies(params, q_net, g_t, device, params.seed + 30_000, ckpt)
     write_json(args.metrics, summarize(scores, params))
+    ckpt.clear()
 
 
 if __name__ == "__main__":

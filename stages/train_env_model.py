@@ -6,8 +6,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from ktrl.checkpoint import Checkpointer
 from ktrl.cli import run_stage, stage_parser
-from ktrl.config import load_params
+from ktrl.config import load_params, section_dict
 from ktrl.env_model import EnvModelSettings, save_env_model, split_indices, train_env_model
 from ktrl.images import frames_grid, save_png
 from ktrl.io import write_json
@@ -31,7 +32,8 @@ def main(argv: list[str] | None = None) -> None:
     c = params.env_model
     settings = EnvModelSettings(c.filters, c.blocks, c.epochs, c.batch_size, c.lr, c.val_fraction,
                                 c.change_weight, c.dead_zone, c.bf16)
-    model, metrics = train_env_model(data, int(attrs["n_actions"]), settings, device, params.seed)
+    ckpt = Checkpointer("train_env_model", {"seed": params.seed, "env_model": section_dict(c)}, [args.memory])
+    model, metrics = train_env_model(data, int(attrs["n_actions"]), settings, device, params.seed, ckpt)
     _, val = split_indices(len(data.action), c.val_fraction, np.random.default_rng(params.seed))
     show = val[np.linspace(0, len(val) - 1, min(6, len(val))).astype(int)]
     with torch.no_grad():
@@ -42,6 +44,7 @@ def main(argv: list[str] | None = None) -> None:
     save_env_model(args.model, model, {k: v for k, v in metrics.items() if k != "history"})
     save_png(args.strip, frames_grid(rows))
     write_json(args.metrics, metrics)
+    ckpt.clear()
 
 
 if __name__ == "__main__":

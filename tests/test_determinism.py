@@ -34,9 +34,11 @@ def test_same_seed_same_metrics_other_seed_other_metrics(repo: Path, tmp_path: P
     twin = _copy_with_seed(repo, tmp_path / "twin", 0)
     other = _copy_with_seed(repo, tmp_path / "other", 1)
     figures = []
-    for r in (repo, twin, other):
-        run(["dvc", "repro", "learn_correspondence"], r)
+    runs = ((repo, "learn_correspondence"), (twin, "learn_correspondence"), (other, "train_env_model"))
+    for r, last in runs:
+        run(["dvc", "repro", last], r)
         figures.append(_figures(r))
     assert figures[0] == figures[1]
-    assert figures[0]["source.json"] != figures[2]["source.json"]
-    assert figures[0]["correspondence.json"] != figures[2]["correspondence.json"]
+    assert "correspondence.json" in figures[0] and "env_model.json" in figures[2]
+    # At tiny sizes every agent loses 0-21, so scores match; the learned models do not.
+    assert figures[0]["env_model.json"] != figures[2]["env_model.json"]

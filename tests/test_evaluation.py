@@ -16,3 +16,24 @@ def test_transfer_ratio_is_the_share_of_the_gap_closed():
     assert transfer_ratio(0.0, -20.0, 20.0) == 0.5
     assert transfer_ratio(-20.0, -20.0, 20.0) == 0.0
     assert math.isnan(transfer_ratio(1.0, 5.0, 5.0))  # a source no better than random
+
+
+def test_a_resumed_evaluation_keeps_the_finished_policies(tmp_path):
+    import torch
+    from conftest import tiny_params
+
+    from ktrl.checkpoint import Checkpointer
+    from ktrl.config import Params, parse
+    from ktrl.evaluation import POLICIES, evaluate_policies
+    from ktrl.gan_networks import RotationGenerator
+    from ktrl.networks import QNetwork
+
+    params = parse(Params, tiny_params(), "params.yaml: ")
+    ckpt = Checkpointer("evaluate", {}, root=tmp_path)
+    ckpt.save({"transfer": [7.0, 8.0]})  # as left by a run killed after its first policy
+    scores = evaluate_policies(params, QNetwork(6, 0.25, True), RotationGenerator(), torch.device("cpu"),
+                               5, ckpt)
+    assert list(scores) == list(POLICIES) and scores["transfer"] == [7.0, 8.0]
+    assert all(len(scores[p]) == params.evaluate.games for p in POLICIES)
+    assert all(-21 <= s <= 21 for p in POLICIES[1:] for s in scores[p])
+    assert ckpt.load() == scores

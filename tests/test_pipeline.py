@@ -19,11 +19,38 @@ STAGES = ["train_source", "collect_source_memory", "collect_target_memory", "tra
           "learn_correspondence", "evaluate", "finetune_transfer", "finetune_naive", "finetune_scratch",
           "compare_finetune"]
 # What a lambda changes: the correspondence and what is downstream of it, never the baselines.
-LAMBDA_STAGES = ["learn_correspondence", "evaluate", "finetune_transfer", "compare_finetune"]
+# (compare_finetune reruns only when the transfer curve changed: at tiny sizes no game ends.)
+LAMBDA_STAGES = ["learn_correspondence", "evaluate", "finetune_transfer"]
 
 
 def _ran(stdout: str) -> list[str]:
     return [line.split("'")[1] for line in stdout.splitlines() if line.startswith("Running stage")]
+
+
+def _kill_after_first_checkpoint(repo: Path, cmd: list[str], stage: str) -> None:
+    """Run a stage's command and SIGKILL it (with its children) once its first checkpoint is on
+    disk."""
+    proc = subprocess.Popen([sys.executable, *cmd], cwd=repo, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, env={**os.environ, "DVC_NO_ANALYTICS": "1"},
+                            start_new_session=True)
+    deadline = time.time() + 300
+    found = False
+    while time.time() < deadline and proc.poll() is None:
+        if list((repo / ".checkpoints").glob(f"{stage}-*/state.pt")):
+            time.sleep(0.5)
+            found = True
+            break
+        time.sleep(0.1)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert found, f"{stage}: no checkpoint appeared"
+
+
+def _resumed_at(out: subprocess.CompletedProcess, word: str) -> int:
+    """The step (or epoch) a rerun says it resumed from."""
+    lines = [line for line in out.stderr.splitlines() + out.stdout.splitlines() if "resuming" in line]
+    assert lines, out.stderr
+    return int(lines[0].split(f"{word} ")[1].split()[0])
 
 
 def test_repro_then_noop_then_lambda_experiment(repo: Path):
@@ -70,10 +97,14 @@ def test_repro_then_noop_then_lambda_experiment(repo: Path):
     run(["git", "add", "-A"], repo)
     run(["git", "commit", "-qm", "run"], repo)
     # Two lambda values as experiments: the correspondence's figures differ, upstream ones do not.
-    exp_a = run(["dvc", "exp", "run", "-n", "q1", "-S", "lambda_q=1"], repo)
-    assert _ran(exp_a.stdout) == LAMBDA_STAGES
-    exp_b = run(["dvc", "exp", "run", "-n", "m0", "-S", "lambda_m=0"], repo)
-    assert _ran(exp_b.stdout) == LAMBDA_STAGES
+    # (The ResNet generator: with one angle, Adam's normalised steps hide the lambdas for 6 steps.)
+    resnet = ["-S", "correspondence.generator=resnet"]
+    exp_a = run(["dvc", "exp", "run", "-n", "q1", "-S", "lambda_q=1", *resnet], repo)
+    assert _ran(exp_a.stdout) in (LAMBDA_STAGES, [*LAMBDA_STAGES, "compare_finetune"])
+    run(["git", "checkout", "--", "params.yaml", "dvc.lock", "metrics"], repo)
+    run(["dvc", "checkout", "-q"], repo)
+    exp_b = run(["dvc", "exp", "run", "-n", "m0", "-S", "lambda_m=0", *resnet], repo)
+    assert _ran(exp_b.stdout) in (LAMBDA_STAGES, [*LAMBDA_STAGES, "compare_finetune"])
     shown = json.loads(run(["dvc", "exp", "show", "--json"], repo).stdout)
     exps = {e["name"]: e["data"]["metrics"] for row in shown for e in row.get("experiments") or []
             for e in e.get("revs", [])}
@@ -98,28 +129,12 @@ def test_killed_training_resumes_from_its_checkpoint(repo: Path):
     params = yaml.safe_load((repo / "params.yaml").read_text())
     params["source"]["total_steps"] = 6144
     (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-    cmd = [sys.executable, "stages/train_source.py", "--model", "models/q_source.pt",
-           "--metrics", "metrics/source.json", "--curve", "metrics/plots/source_curve.csv"]
-    proc = subprocess.Popen(cmd, cwd=repo, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            env={**os.environ, "DVC_NO_ANALYTICS": "1"}, start_new_session=True)
-    deadline = time.time() + 300
-    state = None
-    while time.time() < deadline and proc.poll() is None:
-        states = list((repo / ".checkpoints").glob("train_source-*/state.pt"))
-        if states:
-            time.sleep(1.0)
-            state = states[0]
-            break
-        time.sleep(0.2)
-    assert state is not None, "no checkpoint appeared"
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
+    _kill_after_first_checkpoint(repo, ["stages/train_source.py", "--model", "models/q_source.pt",
+                                        "--metrics", "metrics/source.json",
+                                        "--curve", "metrics/plots/source_curve.csv"], "train_source")
     assert not (repo / "metrics/source.json").exists()  # nothing half-written
     out = run(["dvc", "repro", "train_source"], repo)
-    resumed = [line for line in out.stderr.splitlines() + out.stdout.splitlines() if "resuming" in line]
-    assert resumed, out.stderr
-    step = int(resumed[0].split("step ")[1].split()[0])
-    assert 0 < step < 6144
+    assert 0 < _resumed_at(out, "step") < 6144
     assert read_json(repo / "metrics/source.json")["env_steps"] == 6144
     assert not list((repo / ".checkpoints").glob("train_source-*"))  # cleared once outputs exist
 
@@ -156,31 +171,16 @@ def test_killed_correspondence_resumes_from_its_checkpoint(repo: Path):
     params = yaml.safe_load((repo / "params.yaml").read_text())
     params["correspondence"].update(steps=200, eval_every=100)
     (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-    cmd = [sys.executable, "stages/learn_correspondence.py", "--q-source", "models/q_source.pt",
-           "--env-model", "models/env_model.pt", "--source-memory", "data/memories/source.zarr",
-           "--target-memory", "data/memories/target.zarr", "--model", "models/g_target.pt",
-           "--metrics", "metrics/correspondence.json",
-           "--eval-curve", "metrics/plots/correspondence_eval.csv",
-           "--loss-curve", "metrics/plots/correspondence_losses.csv",
-           "--strips", "metrics/figures/correspondence_strips"]
-    proc = subprocess.Popen(cmd, cwd=repo, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
-    deadline = time.time() + 300
-    found = False
-    while time.time() < deadline and proc.poll() is None:
-        if list((repo / ".checkpoints").glob("learn_correspondence-*/state.pt")):
-            time.sleep(1.0)
-            found = True
-            break
-        time.sleep(0.2)
-    assert found, "no checkpoint appeared"
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
+    _kill_after_first_checkpoint(repo, [
+        "stages/learn_correspondence.py", "--q-source", "models/q_source.pt",
+        "--env-model", "models/env_model.pt", "--source-memory", "data/memories/source.zarr",
+        "--target-memory", "data/memories/target.zarr", "--model", "models/g_target.pt",
+        "--metrics", "metrics/correspondence.json", "--eval-curve", "metrics/plots/correspondence_eval.csv",
+        "--loss-curve", "metrics/plots/correspondence_losses.csv",
+        "--strips", "metrics/figures/correspondence_strips"], "learn_correspondence")
     assert not (repo / "metrics/correspondence.json").exists()
     out = run(["dvc", "repro", "learn_correspondence"], repo)
-    resumed = [line for line in out.stderr.splitlines() if "resuming" in line]
-    assert resumed, out.stderr
-    assert 0 < int(resumed[0].split("step ")[1].split()[0]) < 200
+    assert 0 < _resumed_at(out, "step") < 200
     assert read_json(repo / "metrics/correspondence.json")["steps"] == 200
 
 
@@ -211,25 +211,28 @@ def test_killed_finetune_resumes_from_its_checkpoint(repo: Path):
     params = yaml.safe_load((repo / "params.yaml").read_text())
     params["finetune"]["total_steps"] = 6144
     (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-    cmd = [sys.executable, "stages/finetune.py", "--arm", "transfer", "--q-source", "models/q_source.pt",
-           "--g-target", "models/g_target.pt", "--model", "models/q_finetune_transfer.pt",
-           "--metrics", "metrics/finetune_transfer.json", "--curve", "metrics/plots/finetune_transfer.csv"]
-    proc = subprocess.Popen(cmd, cwd=repo, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
-    deadline = time.time() + 300
-    found = False
-    while time.time() < deadline and proc.poll() is None:
-        if list((repo / ".checkpoints").glob("finetune_transfer-*/state.pt")):
-            time.sleep(1.0)
-            found = True
-            break
-        time.sleep(0.2)
-    assert found, "no checkpoint appeared"
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
+    _kill_after_first_checkpoint(repo, [
+        "stages/finetune.py", "--arm", "transfer", "--q-source", "models/q_source.pt",
+        "--g-target", "models/g_target.pt", "--model", "models/q_finetune_transfer.pt",
+        "--metrics", "metrics/finetune_transfer.json", "--curve", "metrics/plots/finetune_transfer.csv"],
+        "finetune_transfer")
     assert not (repo / "metrics/finetune_transfer.json").exists()
     out = run(["dvc", "repro", "finetune_transfer"], repo)
-    resumed = [line for line in out.stderr.splitlines() if "resuming" in line]
-    assert resumed, out.stderr
-    assert 0 < int(resumed[0].split("step ")[1].split()[0]) < 6144
+    assert 0 < _resumed_at(out, "step") < 6144
     assert read_json(repo / "metrics/finetune_transfer.json")["env_steps"] == 6144
+
+
+def test_killed_env_model_resumes_from_its_last_epoch(repo: Path):
+    run(["dvc", "repro", "collect_source_memory"], repo)
+    params = yaml.safe_load((repo / "params.yaml").read_text())
+    params["env_model"]["epochs"] = 40
+    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    _kill_after_first_checkpoint(repo, [
+        "stages/train_env_model.py", "--memory", "data/memories/source.zarr",
+        "--model", "models/env_model.pt", "--metrics", "metrics/env_model.json",
+        "--strip", "metrics/figures/env_model_strip.png"], "train_env_model")
+    assert not (repo / "metrics/env_model.json").exists()
+    out = run(["dvc", "repro", "train_env_model"], repo)
+    assert 0 < _resumed_at(out, "epoch") < 40
+    history = read_json(repo / "metrics/env_model.json")["history"]
+    assert [h["epoch"] for h in history] == list(range(1, 41))

@@ -35,8 +35,9 @@ def env_steps_per_second(params: Params, num_envs: int, seconds: float) -> float
         return steps / (time.perf_counter() - start)
 
 
-def learning_steps_per_second(params: Params, algo: str, seconds: float) -> float:
-    """Agent steps/s while learning, over about `seconds` of steady state (set-up excluded)."""
+def learning_steps_per_second(params: Params, algo: str, seconds: float, wrap_envs=None) -> float:
+    """Agent steps/s while learning, over about `seconds` of steady state (set-up excluded);
+    `wrap_envs` puts a correspondence between the environments and the agent, as fine-tuning does."""
     cfg = params.source
     if algo == "pqn":
         probe = cfg.pqn.num_envs * cfg.pqn.rollout_steps * 4
@@ -51,7 +52,8 @@ def learning_steps_per_second(params: Params, algo: str, seconds: float) -> floa
         def timed(steps: int) -> float:
             start = time.perf_counter()
             train(dataclasses.replace(run, total_steps=steps), params.env, 0, torch.device("cpu"),
-                  Checkpointer("bench", {"s": steps, "t": time.time()}, root=tmp), progress=False)
+                  Checkpointer("bench", {"s": steps, "t": time.time()}, root=tmp), progress=False,
+                  wrap_envs=wrap_envs)
             return time.perf_counter() - start
 
         # Two run lengths, so that the fixed set-up (64 emulators start in about 10 s) cancels out.
@@ -113,6 +115,14 @@ def main() -> None:
         print(f"env only, {n:3d} envs, random actions : {rate:8.0f} agent steps/s")
     print(f"pqn learning ({cfg.pqn.num_envs} envs)          : "
           f"{learning_steps_per_second(params, 'pqn', args.seconds):8.0f} agent steps/s")
+    from ktrl.finetune import MappedEnvs
+    from ktrl.gan_networks import RotationGenerator
+
+    def through_g(envs):
+        return MappedEnvs(envs, RotationGenerator(-90.0), torch.device("cpu"))
+
+    print(f"pqn fine-tuning through G_T (rotation)  : "
+          f"{learning_steps_per_second(params, 'pqn', args.seconds, through_g):8.0f} agent steps/s")
     print(f"dqn learning (1 env, update every {cfg.dqn.train_every})  : "
           f"{learning_steps_per_second(params, 'dqn', args.seconds):8.0f} agent steps/s")
     c = params.correspondence

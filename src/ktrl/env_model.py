@@ -17,6 +17,7 @@ subtract exactly that per-channel constant again, leaving F blind to the action.
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from ktrl.checkpoint import Checkpointer
 from ktrl.gan_networks import ResnetGenerator, init_weights
 from ktrl.modelio import load_module, save_module
 from ktrl.networks import to_unit
@@ -130,9 +132,10 @@ def evaluate_env_model(model: EnvModel, data: Transitions, idx: np.ndarray, rng:
 
 
 def train_env_model(data: Transitions, n_actions: int, cfg: EnvModelSettings, device: torch.device,
-                    seed: int) -> tuple[EnvModel, dict[str, Any]]:
+                    seed: int, ckpt: Checkpointer | None = None) -> tuple[EnvModel, dict[str, Any]]:
     """Fit F on the training split with Adam and squared error on the new frame; measure L1 on
-    the held-out split."""
+    the held-out split. With `ckpt`, the state after every epoch is saved, and a run killed
+    part-way resumes from the last finished epoch."""
     rng = np.random.default_rng(seed)
     torch.manual_seed(seed)
     train_idx, val_idx = split_indices(len(data.action), cfg.val_fraction, rng)
@@ -141,8 +144,17 @@ def train_env_model(data: Transitions, n_actions: int, cfg: EnvModelSettings, de
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     total = cfg.epochs * max(1, len(train_idx) // cfg.batch_size)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda i: 1.0 - i / max(1, total))
-    history = []
-    for epoch in range(cfg.epochs):
+    history: list[dict[str, Any]] = []
+    start = 0
+    saved = ckpt.load() if ckpt is not None else None
+    if saved is not None:
+        model.load_state_dict(saved["model"])
+        opt.load_state_dict(saved["opt"])
+        sched.load_state_dict(saved["sched"])
+        rng.bit_generator.state = saved["rng"]
+        history, start = saved["history"], saved["epoch"]
+        print(f"resuming from checkpoint at epoch {start}", file=sys.stderr)
+    for epoch in range(start, cfg.epochs):
         model.train()
         perm = rng.permutation(train_idx)
         running, count = 0.0, 0
@@ -163,6 +175,9 @@ def train_env_model(data: Transitions, n_actions: int, cfg: EnvModelSettings, de
             running, count = running + float(loss.detach()) * len(b), count + len(b)
         val = evaluate_env_model(model, data, val_idx, rng)
         history.append({"epoch": epoch + 1, "train_mse": running / max(1, count), "val_l1": val["l1"]})
+        if ckpt is not None:
+            ckpt.save({"model": model.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
+                       "rng": rng.bit_generator.state, "history": history, "epoch": epoch + 1})
     final = evaluate_env_model(model, data, val_idx, rng)
     zone, model.dead_zone = model.dead_zone, 0.0
     smooth = evaluate_env_model(model, data, val_idx, rng)

@@ -12,12 +12,14 @@ transferred". Every policy plays the same games (the same seeds), with the same 
 from __future__ import annotations
 
 import math
+import sys
 from typing import Any
 
 import numpy as np
 import torch
 from torch import nn
 
+from ktrl.checkpoint import Checkpointer
 from ktrl.config import Params
 from ktrl.correspondence import transfer_policy
 from ktrl.envs import AtariEnvs
@@ -48,8 +50,9 @@ def _play(params: Params, transform: str, make_policy, seed: int) -> list[float]
 
 
 def evaluate_policies(params: Params, q_net: nn.Module, g_t: nn.Module, device: torch.device,
-                      seed: int) -> dict[str, list[float]]:
-    """Scores of each of POLICIES over `evaluate.games` games."""
+                      seed: int, ckpt: Checkpointer | None = None) -> dict[str, list[float]]:
+    """Scores of each of POLICIES over `evaluate.games` games. With `ckpt`, the scores of each
+    finished policy are saved, and a killed run goes on with the next policy."""
     eps = params.evaluate.epsilon
     target = params.target.transform
     q_net.eval()
@@ -59,12 +62,22 @@ def evaluate_policies(params: Params, q_net: nn.Module, g_t: nn.Module, device: 
         return lambda n_actions, rng: epsilon_greedy(policy, eps, n_actions, rng)
 
     q_policy = greedy_policy(q_net, device)
-    return {
-        "transfer": _play(params, target, greedy(transfer_policy(q_net, g_t, device)), seed),
-        "random": _play(params, target, random_policy, seed),
-        "no_correspondence": _play(params, target, greedy(q_policy), seed),
-        "source": _play(params, "identity", greedy(q_policy), seed),
+    plays = {
+        "transfer": (target, greedy(transfer_policy(q_net, g_t, device))),
+        "random": (target, random_policy),
+        "no_correspondence": (target, greedy(q_policy)),
+        "source": ("identity", greedy(q_policy)),
     }
+    scores: dict[str, list[float]] = (ckpt.load() if ckpt is not None else None) or {}
+    if scores:
+        print(f"resuming from checkpoint: {', '.join(scores)} already played", file=sys.stderr)
+    for name in POLICIES:
+        if name not in scores:
+            transform, make_policy = plays[name]
+            scores[name] = _play(params, transform, make_policy, seed)
+            if ckpt is not None:
+                ckpt.save(scores)
+    return scores
 
 
 def _finite(x: float, digits: int) -> float | None:
