@@ -192,7 +192,7 @@ def render_figures(rows: list[dict[str, Any]]) -> list[Path]:
         ax.set(xlabel="games played", ylabel="mean score of the last 20 games", ylim=(-21.5, 21.5),
                title="Learning rotated Pong")
         ax.grid(alpha=0.3)
-        ax.legend(loc="lower right")
+        ax.legend(loc="center left")
         out.append(_save(fig, "finetune_curves.png"))
         plt.close(fig)
     if rows:
