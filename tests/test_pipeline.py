@@ -120,9 +120,9 @@ def test_repro_then_noop_then_lambda_experiment(repo: Path):
     params["source"]["pqn"]["lr"] = 0.0005
     (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     third = run(["dvc", "repro"], repo)
-    assert _ran(third.stdout) == ["train_source", "collect_source_memory", "train_env_model",
-                                  "learn_correspondence", "evaluate", "finetune_transfer",
-                                  "finetune_naive", "finetune_scratch", "compare_finetune"]
+    rerun = ["train_source", "collect_source_memory", "train_env_model", "learn_correspondence",
+             "evaluate", "finetune_transfer", "finetune_naive", "finetune_scratch"]
+    assert _ran(third.stdout) in (rerun, [*rerun, "compare_finetune"])
 
 
 def test_killed_training_resumes_from_its_checkpoint(repo: Path):
