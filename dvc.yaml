@@ -11,7 +11,7 @@ plots:
         metrics/plots/finetune_transfer.csv: reward
         metrics/plots/finetune_naive.csv: reward
         metrics/plots/finetune_scratch.csv: reward
-      title: "Rotated Pong: mean score of the last 20 games against games played"
+      title: "Target task: mean score of the last 20 games against games played"
 
 stages:
   train_source:
@@ -29,6 +29,9 @@ stages:
       - src/ktrl/losses.py
       - src/ktrl/networks.py
       - src/ktrl/envs.py
+      - src/ktrl/state_format.py
+      - src/ktrl/vector_envs.py
+      - src/ktrl/vector_networks.py
       - src/ktrl/play.py
       - src/ktrl/progress.py
     params:
@@ -59,6 +62,9 @@ stages:
       - src/ktrl/collect.py
       - src/ktrl/memory.py
       - src/ktrl/envs.py
+      - src/ktrl/state_format.py
+      - src/ktrl/vector_envs.py
+      - src/ktrl/vector_networks.py
       - src/ktrl/play.py
       - models/q_source.pt
     params:
@@ -82,6 +88,8 @@ stages:
       - src/ktrl/collect.py
       - src/ktrl/memory.py
       - src/ktrl/envs.py
+      - src/ktrl/state_format.py
+      - src/ktrl/vector_envs.py
       - src/ktrl/play.py
     params:
       - seed
@@ -108,10 +116,14 @@ stages:
       - src/ktrl/env_model.py
       - src/ktrl/gan_networks.py
       - src/ktrl/memory.py
+      - src/ktrl/state_format.py
+      - src/ktrl/vector_env_model.py
+      - src/ktrl/vector_networks.py
       - data/memories/source.zarr
     params:
       - seed
       - device
+      - env.game
       - env_model
     outs:
       - models/env_model.pt
@@ -144,6 +156,11 @@ stages:
       - src/ktrl/networks.py
       - src/ktrl/envs.py
       - src/ktrl/play.py
+      - src/ktrl/state_format.py
+      - src/ktrl/vector_envs.py
+      - src/ktrl/vector_networks.py
+      - src/ktrl/vector_env_model.py
+      - src/ktrl/vector_figures.py
       - models/q_source.pt
       - models/env_model.pt
       - data/memories/source.zarr
@@ -187,6 +204,9 @@ stages:
       - src/ktrl/networks.py
       - src/ktrl/envs.py
       - src/ktrl/play.py
+      - src/ktrl/state_format.py
+      - src/ktrl/vector_envs.py
+      - src/ktrl/vector_networks.py
       - models/q_source.pt
       - models/g_target.pt
     params:
@@ -215,6 +235,9 @@ stages:
       - src/ktrl/losses.py
       - src/ktrl/networks.py
       - src/ktrl/envs.py
+      - src/ktrl/state_format.py
+      - src/ktrl/vector_envs.py
+      - src/ktrl/vector_networks.py
       - src/ktrl/progress.py
       - src/ktrl/gan_networks.py
       - models/q_source.pt
@@ -254,6 +277,9 @@ stages:
       - src/ktrl/losses.py
       - src/ktrl/networks.py
       - src/ktrl/envs.py
+      - src/ktrl/state_format.py
+      - src/ktrl/vector_envs.py
+      - src/ktrl/vector_networks.py
       - src/ktrl/progress.py
       - models/q_source.pt
     params:
@@ -290,6 +316,9 @@ stages:
       - src/ktrl/losses.py
       - src/ktrl/networks.py
       - src/ktrl/envs.py
+      - src/ktrl/state_format.py
+      - src/ktrl/vector_envs.py
+      - src/ktrl/vector_networks.py
       - src/ktrl/progress.py
     params:
       - seed

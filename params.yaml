@@ -19,6 +19,7 @@ source:
   algo: pqn             # pqn (fast, default) | dqn (the paper's Algorithm 1)
   total_steps: 2000000
   width: 0.5            # 1.0 is the paper's Nature CNN; half width learns Pong 1.3x faster here
+  mlp_hidden: 128       # vector-state tasks only
   layer_norm: true
   bf16: true
   eval_games: 20
@@ -58,11 +59,14 @@ memory:
   source_epsilon: 0.05
 
 target:
-  transform: rot90      # identity | rot90 | rot180 | rot270 | hflip | vflip
+  transform: rot90      # frames: identity | rot90 | rot180 | rot270 | hflip | vflip
+                        # vector states: identity | orthogonal | signed_permutation | affine
+  map_seed: 0           # draws the map of a vector-state transform
 
 env_model:
   filters: 8
   blocks: 3
+  hidden: 128           # vector-state tasks only
   epochs: 10
   batch_size: 32
   lr: 0.001
@@ -72,11 +76,13 @@ env_model:
   bf16: true
 
 correspondence:
-  generator: rotation   # rotation | resnet | resnet_rotation
+  generator: rotation   # frames: rotation | resnet | resnet_rotation; vector states: linear | mlp
   filters: 16
   blocks: 3
   disc_filters: 32
   disc_layers: 3
+  hidden: 64            # vector-state tasks only, as disc_hidden
+  disc_hidden: 64
   gan_mode: lsgan
   steps: 1200
   batch_size: 16

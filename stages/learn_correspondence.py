@@ -16,6 +16,7 @@ from ktrl.memory import read_memory
 from ktrl.modelio import load_qnetwork
 from ktrl.resources import MODEL_STAGE_BYTES, require_free_disk
 from ktrl.runtime import resolve_device, seed_everything
+from ktrl.state_format import state_format
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -30,15 +31,16 @@ def main(argv: list[str] | None = None) -> None:
     seed_everything(params.seed)
     q_net, _ = load_qnetwork(args.q_source, device)
     env_model = load_env_model(args.env_model, device)
-    mem_s, _ = read_memory(args.source_memory, expect={"role": "source"})
-    mem_t, _ = read_memory(args.target_memory,
-                                 expect={"role": "target", "transform": params.target.transform})
+    fmt = state_format(params.env)
+    mem_s, _ = read_memory(args.source_memory, expect={"role": "source", "state_format": fmt.name})
+    mem_t, attrs_t = read_memory(args.target_memory, expect={"role": "target",
+                                                             **fmt.target_expect(params.target)})
     key = {"seed": params.seed, "lambdas": [params.lambda_cyc, params.lambda_q, params.lambda_m],
            "env": section_dict(params.env), "target": section_dict(params.target),
            "correspondence": section_dict(params.correspondence)}
     deps = [args.q_source, args.env_model, args.source_memory, args.target_memory]
     ckpt = Checkpointer("learn_correspondence", key, deps)
-    out = learn_correspondence(params, q_net, env_model, mem_s, mem_t, device, ckpt)
+    out = learn_correspondence(params, q_net, env_model, mem_s, mem_t, device, ckpt, attrs_t=attrs_t)
     with atomic_path(args.strips) as tmp:
         tmp.mkdir()
         for step, image in out.strips:

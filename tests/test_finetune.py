@@ -12,6 +12,7 @@ from ktrl.envs import AtariEnvs
 from ktrl.finetune import MappedEnvs, arm_settings, compare_arms, finetune, steps_to_threshold
 from ktrl.gan_networks import RotationGenerator
 from ktrl.networks import QNetwork
+from ktrl.state_format import FRAMES
 
 
 def _curve(rewards, games_per_point=10, every=100):
@@ -48,7 +49,7 @@ def test_mapped_envs_show_the_agent_g_of_the_target_frames():
     params = parse(Params, tiny_params(), "params.yaml: ")
     g = RotationGenerator(-90.0)
     with AtariEnvs(params.env, 2, 3) as plain, AtariEnvs(params.env, 2, 3, "rot90") as turned:
-        mapped = MappedEnvs(turned, g, torch.device("cpu"))
+        mapped = MappedEnvs(turned, g, torch.device("cpu"), FRAMES)
         assert not g.training and not g.angle.requires_grad
         obs_plain, obs_mapped = plain.reset(), mapped.reset()
         assert obs_mapped.dtype == np.uint8

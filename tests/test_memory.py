@@ -8,7 +8,7 @@ from ktrl.memory import StoreError, read_memory, write_memory
 from ktrl.play import Transitions
 
 ATTRS = {"role": "target", "env": {"game": "pong"}, "transform": "rot90", "policy": "uniform_random",
-         "epsilon": 1.0, "seed": 0, "n_actions": 6}
+         "epsilon": 1.0, "seed": 0, "n_actions": 6, "state_format": "frames"}
 
 
 def _data(n=30, seed=0):

@@ -24,7 +24,7 @@ def test_missing_truncated_and_foreign_files_are_named(tmp_path):
     with pytest.raises(KtError, match="cut.pt: not a readable model file"):
         load_qnetwork(tmp_path / "cut.pt")
     torch.save({"format": "other"}, tmp_path / "other.pt")
-    with pytest.raises(KtError, match="other.pt: not a ktrl.qnetwork/1 file"):
+    with pytest.raises(KtError, match="other.pt: not a ktrl.qnetwork/1 or ktrl.mlp_qnetwork/1 file"):
         load_qnetwork(tmp_path / "other.pt")
 
 

@@ -22,6 +22,7 @@ from ktrl.config import Params, load_params
 from ktrl.dqn import train_dqn
 from ktrl.envs import AtariEnvs
 from ktrl.pqn import train_pqn
+from ktrl.state_format import FRAMES
 
 
 def env_steps_per_second(params: Params, num_envs: int, seconds: float) -> float:
@@ -119,7 +120,7 @@ def main() -> None:
     from ktrl.gan_networks import RotationGenerator
 
     def through_g(envs):
-        return MappedEnvs(envs, RotationGenerator(-90.0), torch.device("cpu"))
+        return MappedEnvs(envs, RotationGenerator(-90.0), torch.device("cpu"), FRAMES)
 
     print(f"pqn fine-tuning through G_T (rotation)  : "
           f"{learning_steps_per_second(params, 'pqn', args.seconds, through_g):8.0f} agent steps/s")

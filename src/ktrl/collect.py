@@ -10,9 +10,9 @@ import numpy as np
 import torch
 
 from ktrl.config import Params
-from ktrl.envs import AtariEnvs
 from ktrl.modelio import load_qnetwork
 from ktrl.play import Transitions, collect, epsilon_greedy, greedy_policy, random_policy
+from ktrl.state_format import state_format
 
 Role = Literal["source", "target"]
 
@@ -26,7 +26,9 @@ def collect_memory(params: Params, role: Role, device: torch.device,
     rng = np.random.default_rng(params.seed + (1 if role == "source" else 2))
     transform = "identity" if role == "source" else params.target.transform
     env_seed = params.seed + (20_000 if role == "source" else 30_000)
-    with AtariEnvs(params.env, cfg.num_envs, env_seed, transform) as envs:
+    fmt = state_format(params.env)
+    target = None if role == "source" else params.target
+    with fmt.open_envs(params.env, cfg.num_envs, env_seed, target) as envs:
         if role == "source":
             if model is None:
                 raise ValueError("the source memory needs Q_S")
@@ -37,5 +39,6 @@ def collect_memory(params: Params, role: Role, device: torch.device,
             policy, epsilon, name = random_policy(envs.n_actions, rng), 1.0, "uniform_random"
         data, scores = collect(envs, policy, cfg.transitions)
         attrs = {"role": role, "env": asdict(params.env), "transform": transform, "policy": name,
-                 "epsilon": epsilon, "seed": params.seed, "n_actions": envs.n_actions}
+                 "epsilon": epsilon, "seed": params.seed, "n_actions": envs.n_actions,
+                 **fmt.memory_attrs(envs)}
     return data, attrs, scores

@@ -22,6 +22,9 @@ from ktrl.errors import KtError
 T = TypeVar("T")
 
 TRANSFORMS = ("identity", "rot90", "rot180", "rot270", "hflip", "vflip")
+VECTOR_TRANSFORMS = ("identity", "orthogonal", "signed_permutation", "affine")
+FRAME_GENERATORS = ("rotation", "resnet", "resnet_rotation")
+VECTOR_GENERATORS = ("linear", "mlp")
 
 
 class ConfigError(KtError):
@@ -39,7 +42,9 @@ def field(doc: str, *, gt: float | None = None, ge: float | None = None, le: flo
 class EnvConfig:
     """The ALE game and its preprocessing, shared by every stage that plays it."""
 
-    game: str = field("ALE ROM id in snake_case, e.g. pong, breakout, ms_pacman")
+    game: str = field("ALE ROM id in snake_case (frames: pong, breakout), or a gymnasium "
+                      "classic-control id (vector states: CartPole-v1, Acrobot-v1); the four keys "
+                      "below apply to ALE games only")
     frame_skip: int = field("agent steps repeat the action this many frames (max over last two)", ge=1)
     noop_max: int = field("at most this many no-op actions at the start of each game", ge=0)
     repeat_action_probability: float = field("sticky-action probability (0: deterministic ALE)",
@@ -89,6 +94,8 @@ class SourceConfig:
     algo: Literal["pqn", "dqn"] = field("learning algorithm")
     total_steps: int = field("agent steps of experience (all environments together)", ge=1)
     width: float = field("channel multiplier of the Nature CNN (1.0: the paper's network)", gt=0.0)
+    mlp_hidden: int = field("units of each of the two hidden layers of the MLP Q-network (vector "
+                            "states)", ge=1)
     layer_norm: bool = field("LayerNorm after every hidden layer (PQN needs it: no target net)")
     bf16: bool = field("bfloat16 autocast for the network on the CPU (AMX)")
     eval_games: int = field("greedy games played to measure the final agent", ge=20)
@@ -113,10 +120,13 @@ class MemoryConfig:
 
 @dataclasses.dataclass(frozen=True)
 class TargetConfig:
-    """The target task: the source game seen through a transform of every frame."""
+    """The target task: the source task seen through a transform of every state."""
 
-    transform: Literal["identity", "rot90", "rot180", "rot270", "hflip", "vflip"] = field(
-        "transform applied alike to every frame of the target's observations")
+    transform: Literal["identity", "rot90", "rot180", "rot270", "hflip", "vflip", "orthogonal",
+                       "signed_permutation", "affine"] = field(
+        "frames: a transform of every frame (identity, rot90, rot180, rot270, hflip, vflip); "
+        "vector states: a seeded map (identity, orthogonal, signed_permutation, affine)")
+    map_seed: int = field("seed that draws the map of a vector-state transform", ge=0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -129,6 +139,8 @@ class EnvModelConfig:
     batch_size: int = field("minibatch size", ge=2)
     lr: float = field("Adam learning rate, linearly decayed to 0", gt=0.0)
     val_fraction: float = field("share of M_S held out for validation", gt=0.0, lt=1.0)
+    hidden: int = field("units of each of the two hidden layers of the MLP model (vector states)",
+                        ge=1)
     change_weight: float = field("extra loss weight of pixels that change between frames", ge=0.0)
     dead_zone: float = field("in use, predicted pixel changes smaller than this are zero", ge=0.0, lt=1.0)
     bf16: bool = field("bfloat16 autocast on the CPU")
@@ -138,12 +150,15 @@ class EnvModelConfig:
 class CorrespondenceConfig:
     """Stage learn_correspondence: G_S, G_T, D_S, D_T of the RL-specific CycleGAN."""
 
-    generator: Literal["rotation", "resnet", "resnet_rotation"] = field(
-        "rotation: one learnable angle; resnet: the CycleGAN ResNet; resnet_rotation: both")
+    generator: Literal["rotation", "resnet", "resnet_rotation", "linear", "mlp"] = field(
+        "frames: rotation (one learnable angle), resnet (the CycleGAN ResNet), resnet_rotation "
+        "(both); vector states: linear (one affine map), mlp (two hidden layers)")
     filters: int = field("ResNet generator filters (the paper: 64)", ge=1)
     blocks: int = field("ResNet generator residual blocks (the paper: 9)", ge=1)
     disc_filters: int = field("PatchGAN filters of the first layer (the paper: 64)", ge=1)
     disc_layers: int = field("PatchGAN strided layers (the paper: 3)", ge=1)
+    hidden: int = field("hidden units of the MLP generator (vector states)", ge=1)
+    disc_hidden: int = field("hidden units of the MLP discriminator (vector states)", ge=1)
     gan_mode: Literal["lsgan", "log"] = field("lsgan as the authors' code, log as the paper")
     steps: int = field("generator updates (one discriminator update each)", ge=1)
     batch_size: int = field("transitions per memory per update", ge=1)
@@ -281,12 +296,37 @@ def read_yaml(path: str | Path) -> Any:
         raise ConfigError(f"{p}: not valid YAML{line}") from None
 
 
+def is_vector_game(game: str) -> bool:
+    """A gymnasium id (CartPole-v1) names a vector-state task; an ALE ROM id (pong) a frame one."""
+    return "-v" in game
+
+
+def check_state_format(params: Params, where: str = "params.yaml: ") -> Params:
+    """Refuse a transform or generator that does not fit env.game's state format."""
+    vectors = is_vector_game(params.env.game)
+    kind = "vector states" if vectors else "frames"
+    transforms = VECTOR_TRANSFORMS if vectors else TRANSFORMS
+    generators = VECTOR_GENERATORS if vectors else FRAME_GENERATORS
+    if params.target.transform not in transforms:
+        raise ConfigError(f"{where}target.transform: {params.target.transform!r} does not apply to "
+                          f"{kind} of env.game {params.env.game!r} (use {', '.join(transforms)})")
+    if params.correspondence.generator not in generators:
+        raise ConfigError(f"{where}correspondence.generator: {params.correspondence.generator!r} does "
+                          f"not apply to {kind} of env.game {params.env.game!r} "
+                          f"(use {', '.join(generators)})")
+    if vectors and params.source.algo != "pqn":
+        raise ConfigError(f"{where}source.algo: {params.source.algo!r} replays frame stacks; "
+                          "vector states learn with pqn")
+    return params
+
+
 def load_params(path: str | Path = "params.yaml") -> Params:
     """Read and validate the whole params file."""
     data = read_yaml(path)
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: must be a mapping of keys, got {type(data).__name__}")
-    return parse(Params, data, f"{Path(path).name}: ")
+    where = f"{Path(path).name}: "
+    return check_state_format(parse(Params, data, where), where)
 
 
 def section_dict(cfg: Any) -> dict[str, Any]:

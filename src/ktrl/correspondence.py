@@ -21,10 +21,8 @@ from torch import nn
 
 from ktrl.checkpoint import Checkpointer, saved_on_interrupt
 from ktrl.config import CorrespondenceConfig, Params
-from ktrl.envs import AtariEnvs
 from ktrl.gan_losses import cycle_loss, gan_loss, model_loss, q_loss, weighted_sum
 from ktrl.gan_networks import (
-    PatchDiscriminator,
     ResnetGenerator,
     ResnetRotationGenerator,
     RotationGenerator,
@@ -33,15 +31,25 @@ from ktrl.gan_networks import (
 from ktrl.image_pool import ImagePool
 from ktrl.images import frames_grid
 from ktrl.modelio import load_module, save_module
-from ktrl.networks import QNetwork, to_unit
+from ktrl.networks import to_unit
 from ktrl.play import Transitions, play_games
 from ktrl.progress import LearningLog
+from ktrl.state_format import FRAMES, StateFormat, state_format
+from ktrl.vector_networks import LinearGenerator, MLPGenerator
 
 TERMS = ("gan", "cyc", "q", "m")
 
 
-def build_generator(kind: str, filters: int, blocks: int) -> nn.Module:
-    """A generator of the given kind; nothing in it is set from the target transform."""
+def build_generator(kind: str, filters: int, blocks: int, dim: int | None = None,
+                    hidden: int | None = None) -> nn.Module:
+    """A generator of the given kind; nothing in it is set from the target transform. Frame
+    generators use `filters` and `blocks`, vector generators (linear, mlp) `dim` and `hidden`."""
+    if kind in ("linear", "mlp"):
+        if dim is None or hidden is None:
+            raise ValueError(f"generator {kind!r} needs dim and hidden")
+        g = LinearGenerator(dim) if kind == "linear" else MLPGenerator(dim, hidden)
+        g.arch = {"kind": kind, "filters": filters, "blocks": blocks, "dim": dim, "hidden": hidden}
+        return g
     if kind == "rotation":
         g: nn.Module = RotationGenerator()
     elif kind == "resnet":
@@ -54,10 +62,6 @@ def build_generator(kind: str, filters: int, blocks: int) -> nn.Module:
         raise ValueError(f"unknown generator {kind!r}")
     g.arch = {"kind": kind, "filters": filters, "blocks": blocks}
     return g
-
-
-def make_generator(cfg: CorrespondenceConfig) -> nn.Module:
-    return build_generator(cfg.generator, cfg.filters, cfg.blocks)
 
 
 G_FORMAT = "ktrl.generator/1"
@@ -91,14 +95,12 @@ class Models:
         return [self.d_s, self.d_t]
 
 
-def make_models(cfg: CorrespondenceConfig, device: torch.device) -> Models:
-    def disc() -> nn.Module:
-        d = PatchDiscriminator(4, cfg.disc_filters, cfg.disc_layers)
-        init_weights(d)
-        return d
-
-    return Models(make_generator(cfg).to(device), make_generator(cfg).to(device),
-                  disc().to(device), disc().to(device))
+def make_models(cfg: CorrespondenceConfig, device: torch.device, fmt: StateFormat = FRAMES,
+                obs_shape: tuple[int, ...] = (4, 84, 84)) -> Models:
+    """G_S, G_T, D_S, D_T of the state format, built in that order (one RNG stream)."""
+    g_s, g_t = fmt.generator(cfg, obs_shape), fmt.generator(cfg, obs_shape)
+    d_s, d_t = fmt.discriminator(cfg, obs_shape), fmt.discriminator(cfg, obs_shape)
+    return Models(g_s.to(device), g_t.to(device), d_s.to(device), d_t.to(device))
 
 
 def make_optimizers(models: Models, cfg: CorrespondenceConfig) -> tuple[torch.optim.Optimizer, ...]:
@@ -202,7 +204,8 @@ def evaluate_transfer(q_net: nn.Module, g_t: nn.Module, params: Params, games: i
                       seed: int, device: torch.device) -> list[float]:
     was_training = g_t.training
     g_t.eval()
-    with AtariEnvs(params.env, min(num_envs, games), seed, params.target.transform) as envs:
+    fmt = state_format(params.env)
+    with fmt.open_envs(params.env, min(num_envs, games), seed, params.target) as envs:
         scores = play_games(envs, transfer_policy(q_net, g_t, device), games)
     g_t.train(was_training)
     return scores
@@ -250,7 +253,7 @@ class CorrespondenceOutcome:
     strips: list[tuple[int, np.ndarray]] = field(default_factory=list)
 
 
-def strip_image(g_t: nn.Module, frames_t: torch.Tensor) -> np.ndarray:
+def frames_strip(g_t: nn.Module, frames_t: torch.Tensor) -> np.ndarray:
     """Target frames (top row) above their mapped frames G_T(s) (bottom row), newest frame of
     each stack, as one uint8 image."""
     was_training = g_t.training
@@ -265,20 +268,25 @@ def strip_image(g_t: nn.Module, frames_t: torch.Tensor) -> np.ndarray:
     return frames_grid([row(frames_t), row(mapped)])
 
 
-def learn_correspondence(params: Params, q_net: QNetwork, env_model: nn.Module, mem_s: Transitions,
+def learn_correspondence(params: Params, q_net: nn.Module, env_model: nn.Module, mem_s: Transitions,
                          mem_t: Transitions, device: torch.device, ckpt: Checkpointer,
-                         progress: bool = True) -> CorrespondenceOutcome:
+                         progress: bool = True, attrs_t: dict[str, Any] | None = None
+                         ) -> CorrespondenceOutcome:
+    """Learn G_T; `attrs_t` (the target memory's attributes) lets vector states draw their
+    pictures against the true target map."""
     cfg = params.correspondence
+    fmt = state_format(params.env)
     weights = {"gan": 1.0, "cyc": params.lambda_cyc, "q": params.lambda_q, "m": params.lambda_m}
     rng = np.random.default_rng(params.seed)
     torch.manual_seed(params.seed)
     for frozen in (q_net, env_model):
         frozen.eval().requires_grad_(False)
-    models = make_models(cfg, device)
+    models = make_models(cfg, device, fmt, mem_t.obs.shape[1:])
+    fmt.prepare_generators(models.g_s, models.g_t, mem_s, mem_t)
     opts = make_optimizers(models, cfg)
     pools = (ImagePool(cfg.pool_size, rng), ImagePool(cfg.pool_size, rng))
     log = LearningLog(cfg.steps, cfg.log_every)
-    strip_frames = to_unit(torch.from_numpy(mem_t.obs[np.linspace(0, len(mem_t.action) - 1, 4).astype(int)]))
+    picture = fmt.mapping_picture(mem_t, attrs_t or {}, device)
     state: dict[str, Any] = {"step": 0, "best": -math.inf, "best_step": 0, "best_g_t": None,
                              "eval_curve": [], "loss_curve": [], "strips": []}
     saved = ckpt.load()
@@ -335,7 +343,7 @@ def learn_correspondence(params: Params, q_net: QNetwork, env_model: nn.Module, 
                 log.add_games(scores)
                 state["eval_curve"].append({"step": step, "eval_reward": round(mean, 3),
                                             "seconds": round(log.seconds, 1), **extra})
-                state["strips"].append((step, strip_image(models.g_t, strip_frames.to(device))))
+                state["strips"].append((step, picture(models.g_t)))
                 if mean > state["best"]:
                     state.update(best=mean, best_step=step,
                                  best_g_t={k: v.detach().clone() for k, v in models.g_t.state_dict().items()})
@@ -359,6 +367,7 @@ def learn_correspondence(params: Params, q_net: QNetwork, env_model: nn.Module, 
         "wall_seconds": round(log.seconds, 1),
         **{f"final_loss_{k}": final[k] for k in (*TERMS, "d")},
     }
+    metrics.update(fmt.mapping_metrics(best, mem_t, attrs_t or {}, device))
     rot = rotation_of(best)
     if rot is not None:
         metrics["angle_degrees"] = round(rot.degrees, 3)

@@ -14,7 +14,7 @@ import torch
 from torch import nn
 
 from ktrl.checkpoint import Checkpointer, saved_on_interrupt
-from ktrl.config import EnvConfig, SourceConfig
+from ktrl.config import EnvConfig, SourceConfig, TargetConfig
 from ktrl.envs import AtariEnvs, EpisodeTracker
 from ktrl.losses import huber_loss, td_target
 from ktrl.networks import QNetwork
@@ -25,15 +25,17 @@ from ktrl.replay import ReplayMemory
 
 def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.device,
               ckpt: Checkpointer, progress: bool = True, net: nn.Module | None = None,
-              transform: str = "identity",
+              target_task: TargetConfig | None = None,
               wrap_envs: Callable[[AtariEnvs], AtariEnvs] | None = None) -> TrainResult:
-    """Learn a Q-network on the game seen through `transform`: a new QNetwork, or `net` (a
-    pretrained one, to fine-tune; parameters that do not require grad stay fixed). `wrap_envs`
-    may put a fixed map between the environments and the agent (a correspondence)."""
+    """Learn a Q-network on the game, or on `target_task` (the game seen through its transform):
+    a new QNetwork, or `net` (a pretrained one, to fine-tune; parameters that do not require grad
+    stay fixed). `wrap_envs` may put a fixed map between the environments and the agent (a
+    correspondence). Frames only: the replay memory stores each frame of a stack once."""
     p = cfg.dqn
     rng = np.random.default_rng(seed)
     chunk = 1000  # agent steps between progress and checkpoint checks
     num_chunks = math.ceil(cfg.total_steps / chunk)
+    transform = target_task.transform if target_task is not None else "identity"
     envs = AtariEnvs(env_cfg, 1, seed, transform)
     n_actions = envs.n_actions
     if wrap_envs is not None:

@@ -197,9 +197,15 @@ def train_env_model(data: Transitions, n_actions: int, cfg: EnvModelSettings, de
     return model.eval(), metrics
 
 
-def save_env_model(path: str | Path, model: EnvModel, meta: dict[str, Any]) -> None:
-    save_module(path, _FORMAT, model, meta)
+def save_env_model(path: str | Path, model: nn.Module, meta: dict[str, Any]) -> None:
+    from ktrl.vector_env_model import VECTOR_FORMAT, VectorEnvModel
+
+    save_module(path, VECTOR_FORMAT if isinstance(model, VectorEnvModel) else _FORMAT, model, meta)
 
 
-def load_env_model(path: str | Path, device: torch.device | str = "cpu") -> EnvModel:
-    return load_module(path, _FORMAT, EnvModel, "train_env_model", device)[0]
+def load_env_model(path: str | Path, device: torch.device | str = "cpu") -> nn.Module:
+    """F_S of frames (EnvModel) or of vector states (VectorEnvModel), whichever the file holds."""
+    from ktrl.vector_env_model import VECTOR_FORMAT, VectorEnvModel
+
+    return load_module(path, {_FORMAT: EnvModel, VECTOR_FORMAT: VectorEnvModel}, None,
+                       "train_env_model", device)[0]

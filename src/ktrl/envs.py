@@ -13,7 +13,7 @@ a quarter turn counter-clockwise as the frame is displayed; `rot270` the clockwi
 from __future__ import annotations
 
 import difflib
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import numpy as np
 from ale_py import roms
@@ -66,11 +66,23 @@ def check_game(game: str) -> str:
 class Step(NamedTuple):
     """One step of N environments. `final_obs[i]` is the true next state where `done[i]`."""
 
-    obs: np.ndarray  # (N,4,84,84) uint8, after autoreset where done
+    obs: np.ndarray  # (N,*state): frames (N,4,84,84) uint8, vectors (N,d) float32; after autoreset
     reward: np.ndarray  # (N,) float32, unclipped game score
     terminated: np.ndarray  # (N,) bool
     truncated: np.ndarray  # (N,) bool
-    final_obs: np.ndarray  # (N,4,84,84) uint8, meaningful where terminated | truncated
+    final_obs: np.ndarray  # as obs, meaningful where terminated | truncated
+
+
+class Envs(Protocol):
+    """N environments stepped together with same-step autoreset: the frame and vector tasks alike."""
+
+    num_envs: int
+    n_actions: int
+    obs_shape: tuple[int, ...]
+
+    def reset(self) -> np.ndarray: ...
+    def step(self, actions: np.ndarray) -> Step: ...
+    def close(self) -> None: ...
 
 
 class AtariEnvs:
@@ -90,6 +102,7 @@ class AtariEnvs:
             reward_clipping=False, autoreset_mode="SameStep",
         )
         self.n_actions = int(self._env.single_action_space.n)
+        self.obs_shape = (4, 84, 84)
 
     def reset(self) -> np.ndarray:
         obs, _ = self._env.reset(seed=self._seed)

@@ -20,10 +20,10 @@ import torch
 from torch import nn
 
 from ktrl.checkpoint import Checkpointer
-from ktrl.config import Params
+from ktrl.config import Params, TargetConfig
 from ktrl.correspondence import transfer_policy
-from ktrl.envs import AtariEnvs
 from ktrl.play import Policy, epsilon_greedy, greedy_policy, play_games, random_policy
+from ktrl.state_format import state_format
 
 POLICIES = ("transfer", "random", "no_correspondence", "source")
 
@@ -42,9 +42,10 @@ def transfer_ratio(transfer: float, random: float, source: float) -> float:
     return (transfer - random) / gap if gap > 0 else float("nan")
 
 
-def _play(params: Params, transform: str, make_policy, seed: int) -> list[float]:
+def _play(params: Params, target: TargetConfig | None, make_policy, seed: int) -> list[float]:
     cfg = params.evaluate
-    with AtariEnvs(params.env, min(cfg.num_envs, cfg.games), seed, transform) as envs:
+    fmt = state_format(params.env)
+    with fmt.open_envs(params.env, min(cfg.num_envs, cfg.games), seed, target) as envs:
         rng = np.random.default_rng(seed)
         return play_games(envs, make_policy(envs.n_actions, rng), cfg.games)
 
@@ -54,7 +55,7 @@ def evaluate_policies(params: Params, q_net: nn.Module, g_t: nn.Module, device: 
     """Scores of each of POLICIES over `evaluate.games` games. With `ckpt`, the scores of each
     finished policy are saved, and a killed run goes on with the next policy."""
     eps = params.evaluate.epsilon
-    target = params.target.transform
+    target = params.target
     q_net.eval()
     g_t.eval()
 
@@ -66,15 +67,15 @@ def evaluate_policies(params: Params, q_net: nn.Module, g_t: nn.Module, device: 
         "transfer": (target, greedy(transfer_policy(q_net, g_t, device))),
         "random": (target, random_policy),
         "no_correspondence": (target, greedy(q_policy)),
-        "source": ("identity", greedy(q_policy)),
+        "source": (None, greedy(q_policy)),
     }
     scores: dict[str, list[float]] = (ckpt.load() if ckpt is not None else None) or {}
     if scores:
         print(f"resuming from checkpoint: {', '.join(scores)} already played", file=sys.stderr)
     for name in POLICIES:
         if name not in scores:
-            transform, make_policy = plays[name]
-            scores[name] = _play(params, transform, make_policy, seed)
+            task, make_policy = plays[name]
+            scores[name] = _play(params, task, make_policy, seed)
             if ckpt is not None:
                 ckpt.save(scores)
     return scores

@@ -22,9 +22,10 @@ from torch import nn
 
 from ktrl.checkpoint import Checkpointer
 from ktrl.config import Params, SourceConfig
-from ktrl.envs import AtariEnvs, Step
-from ktrl.networks import QNetwork, to_unit
+from ktrl.envs import Envs, Step
+from ktrl.networks import to_unit
 from ktrl.pqn import TrainResult
+from ktrl.state_format import StateFormat, state_format
 
 Arm = Literal["transfer", "naive", "scratch"]
 ARMS: tuple[Arm, ...] = ("transfer", "naive", "scratch")
@@ -35,20 +36,21 @@ class MappedEnvs:
 
     Acting with Q on G(s) and learning Q from G(s) is learning Q_T = Q∘G with G fixed. G is applied
     once per observation (not again for every minibatch that replays it), in float32 outside any
-    autocast, in eval mode, and its output is stored as uint8 like every frame (exact for the
-    rotation generator, whose eval-mode output is the nearest input pixel).
+    autocast, in eval mode, and its output is stored as the state format stores observations
+    (frames as uint8: exact for the rotation generator, whose eval-mode output is the nearest
+    input pixel; vector states as float32).
     """
 
-    def __init__(self, envs: AtariEnvs, g: nn.Module, device: torch.device):
-        self.envs, self.g, self.device = envs, g.eval(), device
+    def __init__(self, envs: Envs, g: nn.Module, device: torch.device, fmt: StateFormat):
+        self.envs, self.g, self.device, self.fmt = envs, g.eval(), device, fmt
         for w in self.g.parameters():
             w.requires_grad_(False)
-        self.num_envs, self.n_actions = envs.num_envs, envs.n_actions
+        self.num_envs, self.n_actions, self.obs_shape = envs.num_envs, envs.n_actions, envs.obs_shape
 
     def map(self, obs: np.ndarray) -> np.ndarray:
         with torch.no_grad(), torch.autocast(self.device.type, enabled=False):
             mapped = self.g(to_unit(torch.from_numpy(obs).to(self.device)))
-        return (mapped.clamp(0.0, 1.0) * 255.0).round().to(torch.uint8).cpu().numpy()
+        return self.fmt.encode(mapped)
 
     def reset(self) -> np.ndarray:
         return self.map(self.envs.reset())
@@ -78,7 +80,8 @@ def arm_settings(params: Params, arm: Arm) -> SourceConfig:
                                dqn=dataclasses.replace(cfg.dqn, eps_start=f.eps_start))
 
 
-def arm_start(arm: Arm, q_source: QNetwork | None, g_target: nn.Module | None, device: torch.device):
+def arm_start(arm: Arm, q_source: nn.Module | None, g_target: nn.Module | None, device: torch.device,
+              fmt: StateFormat):
     """(the network an arm starts from, None for a new one; the map between environments and
     agent, None for none)."""
     if arm == "scratch":
@@ -89,11 +92,11 @@ def arm_start(arm: Arm, q_source: QNetwork | None, g_target: nn.Module | None, d
         return q_source, None
     if g_target is None:
         raise ValueError("arm 'transfer' needs the target generator G_T")
-    return q_source, lambda envs: MappedEnvs(envs, g_target, device)
+    return q_source, lambda envs: MappedEnvs(envs, g_target, device, fmt)
 
 
 def finetune(params: Params, arm: Arm, device: torch.device, ckpt: Checkpointer,
-             q_source: QNetwork | None = None, g_target: nn.Module | None = None,
+             q_source: nn.Module | None = None, g_target: nn.Module | None = None,
              progress: bool = True) -> TrainResult:
     """Learn on the target task from the arm's starting network; the curve has games played."""
     cfg = arm_settings(params, arm)
@@ -101,9 +104,9 @@ def finetune(params: Params, arm: Arm, device: torch.device, ckpt: Checkpointer,
         from ktrl.pqn import train_pqn as train
     else:
         from ktrl.dqn import train_dqn as train
-    net, wrap = arm_start(arm, q_source, g_target, device)
+    net, wrap = arm_start(arm, q_source, g_target, device, state_format(params.env))
     return train(cfg, params.env, params.seed + 20_000, device, ckpt, progress, net=net,
-                 transform=params.target.transform, wrap_envs=wrap)
+                 target_task=params.target, wrap_envs=wrap)
 
 
 def steps_to_threshold(curve: list[dict[str, Any]], threshold: float, window: int = 20) -> int | None:

@@ -1,9 +1,11 @@
 """Experience memories as zarr v3 groups (DESIGN.md's data contract).
 
-Arrays: `obs` and `next_obs` (N,4,84,84) uint8, `action` (N,) int64, `reward` (N,) float32,
-`terminated` and `truncated` (N,) bool; zstd-compressed, chunked along N in a few large chunks.
-Attributes record the environment, the target transform, the policy, epsilon, seed and the package
-version. `read_memory` checks all of it and names what is wrong with a store that does not match.
+Arrays: `obs` and `next_obs` (N,4,84,84) uint8 for frames or (N,d) float32 for vector states,
+`action` (N,) int64, `reward` (N,) float32, `terminated` and `truncated` (N,) bool; zstd-compressed,
+chunked along N in a few large chunks. Attributes record the state format (and for vector states
+`obs_dim` and the target map), the environment, the target transform, the policy, epsilon, seed and
+the package version. `read_memory` checks all of it and names what is wrong with a store that does
+not match.
 """
 
 from __future__ import annotations
@@ -21,16 +23,20 @@ from ktrl.io import atomic_path
 from ktrl.play import Transitions
 
 FORMAT = "ktrl.memory/1"
-SCHEMA: dict[str, tuple[np.dtype, tuple[int, ...]]] = {
-    "obs": (np.dtype(np.uint8), (4, 84, 84)),
-    "action": (np.dtype(np.int64), ()),
-    "reward": (np.dtype(np.float32), ()),
-    "next_obs": (np.dtype(np.uint8), (4, 84, 84)),
-    "terminated": (np.dtype(bool), ()),
-    "truncated": (np.dtype(bool), ()),
-}
-REQUIRED_ATTRS = ("format", "env", "transform", "policy", "epsilon", "seed", "n_actions",
+REQUIRED_ATTRS = ("format", "state_format", "env", "transform", "policy", "epsilon", "seed", "n_actions",
                   "package_version")
+
+
+def schema(attrs: dict[str, Any]) -> dict[str, tuple[np.dtype, tuple[int, ...]]]:
+    """dtype and per-transition shape of every array, for the store's state format."""
+    if attrs.get("state_format") == "vectors":
+        state = (np.dtype(np.float32), (int(attrs["obs_dim"]),))
+    elif attrs.get("state_format") == "frames":
+        state = (np.dtype(np.uint8), (4, 84, 84))
+    else:
+        raise ValueError(f"unknown state_format {attrs.get('state_format')!r}")
+    return {"obs": state, "action": (np.dtype(np.int64), ()), "reward": (np.dtype(np.float32), ()),
+            "next_obs": state, "terminated": (np.dtype(bool), ()), "truncated": (np.dtype(bool), ())}
 
 
 class StoreError(KtError):
@@ -41,7 +47,8 @@ def write_memory(path: str | Path, data: Transitions, attrs: dict[str, Any],
                  chunk_transitions: int) -> None:
     """Write `data` as a zarr v3 group at `path`, atomically (a temporary store, then a rename)."""
     n = len(data.action)
-    for name, (dtype, shape) in SCHEMA.items():
+    arrays = schema(attrs)
+    for name, (dtype, shape) in arrays.items():
         arr = getattr(data, name)
         if arr.dtype != dtype or arr.shape != (n, *shape):
             raise ValueError(f"{name}: expected {dtype} {(n, *shape)}, got {arr.dtype} {arr.shape}")
@@ -49,7 +56,7 @@ def write_memory(path: str | Path, data: Transitions, attrs: dict[str, Any],
     with atomic_path(path) as tmp:
         group = zarr.open_group(str(tmp), mode="w", zarr_format=3)
         group.attrs.update({"format": FORMAT, "package_version": __version__, **attrs})
-        for name, (_, shape) in SCHEMA.items():
+        for name, (_, shape) in arrays.items():
             # Byte shuffle and zstd: Atari frames are mostly flat background and compress ~20x.
             group.create_array(name, data=getattr(data, name), chunks=(chunk, *shape),
                                compressors=BloscCodec(cname="zstd", clevel=5, shuffle="bitshuffle"),
@@ -71,12 +78,16 @@ def read_memory(path: str | Path, expect: dict[str, Any] | None = None) -> tuple
             raise StoreError(f"{p}: attribute {key!r} missing")
     if attrs["format"] != FORMAT:
         raise StoreError(f"{p}: attribute 'format' is {attrs['format']!r}, expected {FORMAT!r}")
+    if attrs["state_format"] not in ("frames", "vectors") or (
+            attrs["state_format"] == "vectors" and not isinstance(attrs.get("obs_dim"), int)):
+        raise StoreError(f"{p}: attribute 'state_format' is {attrs['state_format']!r} "
+                         "(expected 'frames', or 'vectors' with an integer 'obs_dim')")
     for key, value in (expect or {}).items():
         if attrs.get(key) != value:
             raise StoreError(f"{p}: attribute {key!r} is {attrs.get(key)!r}, expected {value!r}")
     arrays: dict[str, np.ndarray] = {}
     n = None
-    for name, (dtype, shape) in SCHEMA.items():
+    for name, (dtype, shape) in schema(attrs).items():
         if name not in group:
             raise StoreError(f"{p}: array {name!r} missing")
         arr = group[name]

@@ -15,9 +15,11 @@ from torch import nn
 from ktrl.errors import KtError
 from ktrl.io import atomic_path
 from ktrl.networks import QNetwork
+from ktrl.vector_networks import MLPQNetwork
 
 M = TypeVar("M", bound=nn.Module)
 Q_FORMAT = "ktrl.qnetwork/1"
+MLP_Q_FORMAT = "ktrl.mlp_qnetwork/1"
 
 
 def save_module(path: str | Path, fmt: str, module: nn.Module, meta: dict[str, Any]) -> None:
@@ -27,9 +29,11 @@ def save_module(path: str | Path, fmt: str, module: nn.Module, meta: dict[str, A
         torch.save(state, tmp)
 
 
-def load_module(path: str | Path, fmt: str, build: Callable[..., M], stage: str,
-                device: torch.device | str = "cpu") -> tuple[M, dict[str, Any]]:
-    """Rebuild a saved module in eval mode, or raise a KtError naming the file and the fault."""
+def load_module(path: str | Path, fmt: str | dict[str, Callable[..., M]], build: Callable[..., M] | None,
+                stage: str, device: torch.device | str = "cpu") -> tuple[M, dict[str, Any]]:
+    """Rebuild a saved module in eval mode, or raise a KtError naming the file and the fault.
+    `fmt` is one format with its `build`, or a mapping of formats to builders (build None)."""
+    builders = fmt if isinstance(fmt, dict) else {fmt: build}
     p = Path(path)
     if not p.is_file():
         raise KtError(f"{p}: model file not found (run the stage that writes it: dvc repro {stage})")
@@ -37,10 +41,10 @@ def load_module(path: str | Path, fmt: str, build: Callable[..., M], stage: str,
         state = torch.load(p, map_location="cpu", weights_only=True)
     except Exception as e:
         raise KtError(f"{p}: not a readable model file ({type(e).__name__}), truncated or corrupt?") from None
-    if not isinstance(state, dict) or state.get("format") != fmt:
-        raise KtError(f"{p}: not a {fmt} file")
+    if not isinstance(state, dict) or state.get("format") not in builders:
+        raise KtError(f"{p}: not a {' or '.join(builders)} file")
     try:
-        module = build(**state["arch"])
+        module = builders[state["format"]](**state["arch"])
         module.load_state_dict(state["state_dict"])
     except (TypeError, RuntimeError, KeyError) as e:
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
@@ -48,9 +52,10 @@ def load_module(path: str | Path, fmt: str, build: Callable[..., M], stage: str,
     return module.to(device).eval(), dict(state.get("meta", {}))
 
 
-def save_qnetwork(path: str | Path, net: QNetwork, meta: dict[str, Any]) -> None:
-    save_module(path, Q_FORMAT, net, meta)
+def save_qnetwork(path: str | Path, net: nn.Module, meta: dict[str, Any]) -> None:
+    save_module(path, MLP_Q_FORMAT if isinstance(net, MLPQNetwork) else Q_FORMAT, net, meta)
 
 
-def load_qnetwork(path: str | Path, device: torch.device | str = "cpu") -> tuple[QNetwork, dict]:
-    return load_module(path, Q_FORMAT, QNetwork, "train_source", device)
+def load_qnetwork(path: str | Path, device: torch.device | str = "cpu") -> tuple[nn.Module, dict]:
+    """The CNN Q-network of frames or the MLP one of vector states, whichever the file holds."""
+    return load_module(path, {Q_FORMAT: QNetwork, MLP_Q_FORMAT: MLPQNetwork}, None, "train_source", device)

@@ -9,10 +9,10 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from ktrl.envs import AtariEnvs, EpisodeTracker
+from ktrl.envs import Envs, EpisodeTracker
 
 Policy = Callable[[np.ndarray], np.ndarray]
-"""(N,4,84,84) uint8 observations -> (N,) int64 actions."""
+"""(N,*state) observations (frames (N,4,84,84) uint8, vectors (N,d) float32) -> (N,) int64 actions."""
 
 
 def greedy_policy(q_net: torch.nn.Module, device: torch.device, bf16: bool = False) -> Policy:
@@ -42,7 +42,7 @@ def random_policy(n_actions: int, rng: np.random.Generator) -> Policy:
     return epsilon_greedy(lambda obs: np.zeros(len(obs), dtype=np.int64), 1.0, n_actions, rng)
 
 
-def play_games(envs: AtariEnvs, policy: Policy, games: int) -> list[float]:
+def play_games(envs: Envs, policy: Policy, games: int) -> list[float]:
     """Play exactly `games` games and return their scores.
 
     Each environment plays a fixed quota of games decided before play, so that short games are
@@ -67,20 +67,20 @@ def play_games(envs: AtariEnvs, policy: Policy, games: int) -> list[float]:
 class Transitions(NamedTuple):
     """A batch of transitions as numpy arrays, the memory's schema."""
 
-    obs: np.ndarray  # (N,4,84,84) uint8
+    obs: np.ndarray  # (N,4,84,84) uint8 frames or (N,d) float32 vector states
     action: np.ndarray  # (N,) int64
     reward: np.ndarray  # (N,) float32
-    next_obs: np.ndarray  # (N,4,84,84) uint8
+    next_obs: np.ndarray  # as obs
     terminated: np.ndarray  # (N,) bool
     truncated: np.ndarray  # (N,) bool
 
 
-def collect(envs: AtariEnvs, policy: Policy, n: int) -> tuple[Transitions, list[float]]:
+def collect(envs: Envs, policy: Policy, n: int) -> tuple[Transitions, list[float]]:
     """Collect `n` transitions with the true next state at game ends; also return game scores."""
     obs = envs.reset()
     shape = (n, *obs.shape[1:])
-    out = Transitions(np.empty(shape, np.uint8), np.empty(n, np.int64), np.empty(n, np.float32),
-                      np.empty(shape, np.uint8), np.empty(n, bool), np.empty(n, bool))
+    out = Transitions(np.empty(shape, obs.dtype), np.empty(n, np.int64), np.empty(n, np.float32),
+                      np.empty(shape, obs.dtype), np.empty(n, bool), np.empty(n, bool))
     tracker = EpisodeTracker(envs.num_envs)
     scores: list[float] = []
     filled = 0
@@ -88,7 +88,7 @@ def collect(envs: AtariEnvs, policy: Policy, n: int) -> tuple[Transitions, list[
         actions = policy(obs)
         step = envs.step(actions)
         done = step.terminated | step.truncated
-        next_obs = np.where(done[:, None, None, None], step.final_obs, step.obs)
+        next_obs = np.where(done.reshape(-1, *[1] * (obs.ndim - 1)), step.final_obs, step.obs)
         k = min(envs.num_envs, n - filled)
         sl = slice(filled, filled + k)
         out.obs[sl], out.action[sl], out.reward[sl] = obs[:k], actions[:k], step.reward[:k]

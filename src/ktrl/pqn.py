@@ -18,11 +18,11 @@ import torch
 from torch import nn
 
 from ktrl.checkpoint import Checkpointer, saved_on_interrupt
-from ktrl.config import EnvConfig, SourceConfig
-from ktrl.envs import AtariEnvs, EpisodeTracker
+from ktrl.config import EnvConfig, SourceConfig, TargetConfig
+from ktrl.envs import Envs, EpisodeTracker
 from ktrl.losses import q_lambda_returns
-from ktrl.networks import QNetwork
 from ktrl.progress import LearningLog, linear_schedule
+from ktrl.state_format import state_format
 
 
 @dataclass
@@ -37,18 +37,19 @@ def _autocast(enabled: bool) -> torch.autocast:
     return torch.autocast("cpu", dtype=torch.bfloat16, enabled=enabled)
 
 
-def _max_q(net: QNetwork, obs: np.ndarray, device: torch.device, bf16: bool) -> torch.Tensor:
+def _max_q(net: nn.Module, obs: np.ndarray, device: torch.device, bf16: bool) -> torch.Tensor:
     with torch.no_grad(), _autocast(bf16):
         return net(torch.from_numpy(obs).to(device)).max(1).values.float().cpu()
 
 
 def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.device,
               ckpt: Checkpointer, progress: bool = True, net: nn.Module | None = None,
-              transform: str = "identity",
-              wrap_envs: Callable[[AtariEnvs], AtariEnvs] | None = None) -> TrainResult:
-    """Learn a Q-network on the game seen through `transform`: a new QNetwork, or `net` (a
-    pretrained one, to fine-tune; parameters that do not require grad stay fixed). `wrap_envs`
-    may put a fixed map between the environments and the agent (a correspondence)."""
+              target_task: TargetConfig | None = None,
+              wrap_envs: Callable[[Envs], Envs] | None = None) -> TrainResult:
+    """Learn a Q-network on the task, or on `target_task` (the task seen through its transform):
+    a new network of the state format's kind, or `net` (a pretrained one, to fine-tune; parameters
+    that do not require grad stay fixed). `wrap_envs` may put a fixed map between the environments
+    and the agent (a correspondence)."""
     p = cfg.pqn
     n, horizon = p.num_envs, p.rollout_steps
     batch = n * horizon
@@ -57,10 +58,11 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.de
     rng = np.random.default_rng(seed)
     gen = torch.Generator().manual_seed(seed)
 
-    probe = AtariEnvs(env_cfg, 1, seed)
-    n_actions = probe.n_actions
+    fmt = state_format(env_cfg)
+    probe = fmt.open_envs(env_cfg, 1, seed)
+    n_actions, obs_shape = probe.n_actions, probe.obs_shape
     probe.close()
-    net = (QNetwork(n_actions, cfg.width, cfg.layer_norm) if net is None else net).to(device)
+    net = (fmt.q_network(n_actions, obs_shape, cfg) if net is None else net).to(device)
     opt = torch.optim.Adam([w for w in net.parameters() if w.requires_grad], lr=p.lr, eps=1e-5)
     log = LearningLog(num_updates * batch, cfg.curve_every)
     start = 0
@@ -74,7 +76,7 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.de
         start = saved["update"]
         print(f"resuming from checkpoint at step {log.steps}", file=sys.stderr)
     # A resumed run plays new games: the emulators' state is not part of the checkpoint.
-    envs = AtariEnvs(env_cfg, n, seed + 7919 * start, transform)
+    envs = fmt.open_envs(env_cfg, n, seed + 7919 * start, target_task)
     if wrap_envs is not None:
         envs = wrap_envs(envs)
     tracker = EpisodeTracker(n)
@@ -83,7 +85,7 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.de
         log.start_bar()
     last_save = log.seconds
 
-    obs_buf = np.empty((horizon, n, *obs.shape[1:]), np.uint8)
+    obs_buf = np.empty((horizon, n, *obs.shape[1:]), obs.dtype)
     act_buf = np.empty((horizon, n), np.int64)
     rew_buf = torch.empty(horizon, n)
     val_buf = torch.empty(horizon + 1, n)  # max_a Q(s_t, a) of the states acted in

@@ -7,27 +7,26 @@ from typing import Any
 
 import numpy as np
 import torch
+from torch import nn
 
 from ktrl.checkpoint import Checkpointer
 from ktrl.config import Params
-from ktrl.envs import AtariEnvs
-from ktrl.networks import QNetwork
 from ktrl.play import epsilon_greedy, greedy_policy, play_games
+from ktrl.state_format import state_format
 
 
 @dataclass
 class SourceOutcome:
-    net: QNetwork
+    net: nn.Module
     metrics: dict[str, Any]
     curve: list[dict[str, Any]]
 
 
-def evaluate_q(net: QNetwork, params: Params, games: int, epsilon: float, num_envs: int,
-               seed: int, device: torch.device, transform: str = "identity",
-               bf16: bool = False) -> list[float]:
-    """Scores of `games` games of argmax_a Q(s, a) with exploration `epsilon`."""
+def evaluate_q(net: nn.Module, params: Params, games: int, epsilon: float, num_envs: int,
+               seed: int, device: torch.device, bf16: bool = False) -> list[float]:
+    """Scores of `games` games of the source task by argmax_a Q(s, a) with exploration `epsilon`."""
     rng = np.random.default_rng(seed)
-    with AtariEnvs(params.env, min(num_envs, games), seed, transform) as envs:
+    with state_format(params.env).open_envs(params.env, min(num_envs, games), seed) as envs:
         policy = epsilon_greedy(greedy_policy(net, device, bf16), epsilon, envs.n_actions, rng)
         return play_games(envs, policy, games)
 

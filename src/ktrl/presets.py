@@ -1,0 +1,91 @@
+"""Named experiments that differ from params.yaml in many keys, as `dvc exp run -S` flags.
+
+    dvc exp run -n cartpole $(python -m ktrl.presets cartpole)
+
+`cartpole` is the vector-state experiment: CartPole-v1 as the source task, the same task seen
+through a seeded signed permutation of its state as the target, the linear generator.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+from typing import Any
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "cartpole": {
+        # L_M weighs 100 to the GAN's 1: a 4-number state distribution has near-symmetries the
+        # GAN cannot tell apart, and with lambda_m 10 one seed in four stuck in a wrong map.
+        "lambda_m": 100.0,
+        "env.game": "CartPole-v1",
+        "source.total_steps": 400_000,
+        "source.bf16": False,
+        "source.eval_games": 20,
+        "source.eval_envs": 10,
+        "source.curve_every": 5_000,
+        "source.mlp_hidden": 128,
+        "source.pqn.num_envs": 32,
+        "source.pqn.rollout_steps": 32,
+        "source.pqn.epochs": 4,
+        "source.pqn.minibatches": 8,
+        "source.pqn.lr": 0.0003,
+        "source.pqn.lr_decay": True,
+        "source.pqn.td_lambda": 0.9,
+        "source.pqn.eps_end": 0.01,
+        "source.pqn.eps_decay_fraction": 0.2,
+        "memory.transitions": 10_000,
+        "memory.num_envs": 8,
+        # M_S by the uniform random policy, like M_T: the GAN then compares like with like
+        # (the states an expert visits are not the states of random play), and F_S is fitted
+        # where L_M uses it.
+        "memory.source_epsilon": 1.0,
+        "target.transform": "signed_permutation",
+        "env_model.epochs": 20,
+        "env_model.batch_size": 128,
+        "env_model.lr": 0.001,
+        "env_model.bf16": False,
+        "correspondence.generator": "linear",
+        "correspondence.steps": 4000,
+        "correspondence.batch_size": 128,
+        "correspondence.lr": 0.003,
+        "correspondence.pool_size": 0,
+        "correspondence.eval_every": 250,
+        "correspondence.eval_games": 10,
+        "correspondence.eval_envs": 10,
+        "correspondence.log_every": 50,
+        "correspondence.bf16": False,
+        "evaluate.games": 30,
+        "finetune.total_steps": 100_000,
+        "finetune.threshold": 475.0,
+        "finetune.curve_every": 5_000,
+    },
+}
+
+
+def apply(params: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    """A copy of the params mapping with dotted keys overridden; an unknown key is refused."""
+    out = copy.deepcopy(params)
+    for dotted, value in overrides.items():
+        node = out
+        *path, last = dotted.split(".")
+        for key in path:
+            node = node[key]
+        if last not in node:
+            raise KeyError(f"{dotted}: not a params key")
+        node[last] = value
+    return out
+
+
+def flags(name: str) -> list[str]:
+    return [f"-S {k}={v}" for k, v in PRESETS[name].items()]
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("preset", choices=sorted(PRESETS))
+    print(" ".join(flags(parser.parse_args(argv).preset)))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,133 @@
+"""Vector-state tasks: gymnasium's classic-control environments, and the target maps of a state.
+
+A vector task's observation is its state, a float32 vector of d numbers (CartPole-v1: cart
+position, cart velocity, pole angle, pole angular velocity). The target task sees every state
+through a fixed, seeded map o = A s + b:
+
+    orthogonal          A a random orthogonal matrix (QR of a Gaussian, signs fixed), b = 0
+    signed_permutation  A a permutation matrix with random signs, b = 0
+    affine              A diagonal with scales log-uniform in [0.5, 2], b uniform in [-1, 1]
+
+The map is drawn from `target.map_seed` alone and recorded in the target memory's attributes.
+Actions keep their meaning, as for the frame transforms.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import gymnasium as gym
+import numpy as np
+
+from ktrl.config import VECTOR_TRANSFORMS
+from ktrl.envs import Step
+from ktrl.errors import KtError
+
+
+def check_classic_game(game: str) -> gym.envs.registration.EnvSpec:
+    """The gymnasium spec of a classic-control task with a vector state and discrete actions."""
+    try:
+        spec = gym.spec(game)
+    except gym.error.Error:
+        known = [k for k, s in gym.registry.items() if "classic_control" in str(s.entry_point)]
+        raise KtError(f"env.game: unknown gymnasium task {game!r} (classic control: {', '.join(known)})") \
+            from None
+    if "classic_control" not in str(spec.entry_point):
+        raise KtError(f"env.game: {game!r} is not a classic-control task")
+    probe = gym.make(game)
+    obs_space, act_space = probe.observation_space, probe.action_space
+    probe.close()
+    if not isinstance(act_space, gym.spaces.Discrete) or len(obs_space.shape) != 1:
+        raise KtError(f"env.game: {game!r} needs discrete actions and a vector state, "
+                      f"it has {act_space} and {obs_space}")
+    return spec
+
+
+class VectorMap(NamedTuple):
+    """o = matrix @ s + offset, and its inverse."""
+
+    matrix: np.ndarray  # (d,d) float64
+    offset: np.ndarray  # (d,) float64
+
+    def apply(self, states: np.ndarray) -> np.ndarray:
+        return (states @ self.matrix.T + self.offset).astype(np.float32)
+
+    def invert(self, obs: np.ndarray) -> np.ndarray:
+        return np.linalg.solve(self.matrix, (obs - self.offset).T).T.astype(np.float32)
+
+    def attrs(self) -> dict[str, list]:
+        return {"matrix": self.matrix.tolist(), "offset": self.offset.tolist()}
+
+    @classmethod
+    def from_attrs(cls, attrs: dict[str, list]) -> VectorMap:
+        return cls(np.asarray(attrs["matrix"], np.float64), np.asarray(attrs["offset"], np.float64))
+
+
+def vector_map(name: str, dim: int, seed: int) -> VectorMap:
+    """The target map `name` of a `dim`-dimensional state, drawn from `seed` alone."""
+    if name not in VECTOR_TRANSFORMS:
+        raise KtError(f"target.transform: {name!r} is not a vector-state transform "
+                      f"(known: {', '.join(VECTOR_TRANSFORMS)})")
+    rng = np.random.default_rng(seed)
+    offset = np.zeros(dim)
+    if name == "identity":
+        matrix = np.eye(dim)
+    elif name == "orthogonal":
+        q, r = np.linalg.qr(rng.standard_normal((dim, dim)))
+        matrix = q * np.sign(np.diag(r))  # uniform (Haar) over orthogonal matrices
+    elif name == "signed_permutation":
+        matrix = np.eye(dim)[rng.permutation(dim)] * rng.choice([-1.0, 1.0], dim)[:, None]
+    else:
+        matrix = np.diag(np.exp(rng.uniform(np.log(0.5), np.log(2.0), dim)))
+        offset = rng.uniform(-1.0, 1.0, dim)
+    return VectorMap(matrix, offset)
+
+
+class ClassicEnvs:
+    """N copies of one classic-control task seen through a target map, with same-step autoreset.
+
+    Observations are (N,d) float32. Game i is seeded with `seed + i` at the first reset; later
+    games of the same copy continue its random stream."""
+
+    def __init__(self, game: str, num_envs: int, seed: int, transform: str = "identity",
+                 map_seed: int = 0):
+        spec = check_classic_game(game)
+        if num_envs < 1:
+            raise KtError(f"num_envs: must be >= 1, got {num_envs}")
+        self.num_envs = num_envs
+        self.transform = transform
+        self._seed = seed
+        self._envs = [gym.make(spec.id) for _ in range(num_envs)]
+        self.dim = int(self._envs[0].observation_space.shape[0])
+        self.n_actions = int(self._envs[0].action_space.n)
+        self.obs_shape = (self.dim,)
+        self.map_seed = map_seed
+        self.map = vector_map(transform, self.dim, map_seed)
+
+    def _see(self, states: np.ndarray) -> np.ndarray:
+        return self.map.apply(states) if self.transform != "identity" else states.astype(np.float32)
+
+    def reset(self) -> np.ndarray:
+        return self._see(np.stack([e.reset(seed=self._seed + i)[0] for i, e in enumerate(self._envs)]))
+
+    def step(self, actions: np.ndarray) -> Step:
+        n = self.num_envs
+        obs = np.empty((n, self.dim), np.float32)
+        final = np.empty((n, self.dim), np.float32)
+        reward = np.empty(n, np.float32)
+        term, trunc = np.zeros(n, bool), np.zeros(n, bool)
+        for i, (env, a) in enumerate(zip(self._envs, np.asarray(actions), strict=True)):
+            o, reward[i], term[i], trunc[i], _ = env.step(int(a))
+            final[i] = o
+            obs[i] = env.reset()[0] if term[i] or trunc[i] else o
+        return Step(self._see(obs), reward, term, trunc, self._see(final))
+
+    def close(self) -> None:
+        for env in self._envs:
+            env.close()
+
+    def __enter__(self) -> ClassicEnvs:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
