@@ -252,6 +252,7 @@ stages:
       - finetune.curve_every
       - finetune.checkpoint_seconds
       - finetune.eps_start
+      - finetune.lr_scale
     outs:
       - models/q_finetune_transfer.pt
     metrics:
@@ -292,6 +293,7 @@ stages:
       - finetune.curve_every
       - finetune.checkpoint_seconds
       - finetune.eps_start
+      - finetune.lr_scale
     outs:
       - models/q_finetune_naive.pt
     metrics:

@@ -109,6 +109,7 @@ evaluate:
 finetune:
   total_steps: 1200000  # per arm: transfer, naive, scratch
   eps_start: 0.01       # transfer and naive start from a policy; scratch explores from 1.0
+  lr_scale: 1.0         # transfer and naive: the source's learning rate times this
   threshold: -5.0       # mean score of the last 20 games: 16 points or more against the 21 of the opponent
   curve_every: 10000
   checkpoint_seconds: 60

@@ -67,6 +67,11 @@ def test_pretrained_arms_explore_less_than_scratch():
     scratch, transfer = arm_settings(params, "scratch"), arm_settings(params, "transfer")
     assert scratch.pqn == params.source.pqn and scratch.total_steps == params.finetune.total_steps
     assert transfer.pqn == dataclasses.replace(params.source.pqn, eps_start=params.finetune.eps_start)
+    slow = dataclasses.replace(params, finetune=dataclasses.replace(params.finetune, lr_scale=0.1))
+    for arm in ("transfer", "naive"):
+        cfg = arm_settings(slow, arm)
+        assert cfg.pqn.lr == params.source.pqn.lr * 0.1 and cfg.dqn.lr == params.source.dqn.lr * 0.1
+    assert arm_settings(slow, "scratch").pqn.lr == params.source.pqn.lr
 
 
 @pytest.mark.parametrize("arm", ["transfer", "naive"])

@@ -196,6 +196,8 @@ class FinetuneConfig:
     total_steps: int = field("agent steps of every arm (the same budget for all)", ge=1)
     eps_start: float = field("exploration epsilon of the pretrained arms at step 0 (scratch uses "
                              "source's schedule)", ge=0.0, le=1.0)
+    lr_scale: float = field("the pretrained arms learn at the source's learning rate times this "
+                            "(scratch at the source's)", gt=0.0, le=1.0)
     threshold: float = field("mean score of the last 20 games that counts as learned")
     curve_every: int = field("agent steps between learning-curve points", ge=1)
     checkpoint_seconds: float = field("wall seconds between checkpoints", gt=0.0)

@@ -5,7 +5,9 @@ the same budget and seed):
     transfer  Q_T(s) = Q_S(G_T(s)), G_T frozen: the agent sees G_T(s), Q_S's weights keep learning
     naive     Q_S fine-tuned on target frames as they are, no correspondence
     scratch   a new Q-network, the source agent's recipe, exploration from epsilon_start = 1
-The pretrained arms start from a policy, so they explore with `finetune.eps_start` instead.
+The pretrained arms start from a policy, so they explore with `finetune.eps_start` instead, and
+learn at `finetune.lr_scale` times the source's rate (a fresh Adam at the full rate can knock a
+good policy down in its first updates: measured on CartPole, 500 -> 67 over the first 20 games).
 `steps_to_threshold` reads a learning curve: the first point where the mean score of the last 20
 games reaches the threshold.
 """
@@ -70,14 +72,16 @@ class MappedEnvs:
 
 
 def arm_settings(params: Params, arm: Arm) -> SourceConfig:
-    """The source agent's settings with the fine-tuning budget; pretrained arms explore less."""
+    """The source agent's settings with the fine-tuning budget; pretrained arms explore less and
+    learn at lr_scale times the rate."""
     f = params.finetune
     cfg = dataclasses.replace(params.source, total_steps=f.total_steps, curve_every=f.curve_every,
                               checkpoint_seconds=f.checkpoint_seconds)
     if arm == "scratch":
         return cfg
-    return dataclasses.replace(cfg, pqn=dataclasses.replace(cfg.pqn, eps_start=f.eps_start),
-                               dqn=dataclasses.replace(cfg.dqn, eps_start=f.eps_start))
+    return dataclasses.replace(
+        cfg, pqn=dataclasses.replace(cfg.pqn, eps_start=f.eps_start, lr=cfg.pqn.lr * f.lr_scale),
+        dqn=dataclasses.replace(cfg.dqn, eps_start=f.eps_start, lr=cfg.dqn.lr * f.lr_scale))
 
 
 def arm_start(arm: Arm, q_source: nn.Module | None, g_target: nn.Module | None, device: torch.device,

@@ -55,8 +55,9 @@ PRESETS: dict[str, dict[str, Any]] = {
         "correspondence.log_every": 50,
         "correspondence.bf16": False,
         "evaluate.games": 30,
-        "finetune.total_steps": 100_000,
+        "finetune.total_steps": 400_000,
         "finetune.threshold": 475.0,
+        "finetune.lr_scale": 0.1,
         "finetune.curve_every": 5_000,
     },
 }
