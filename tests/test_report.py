@@ -36,16 +36,32 @@ def test_report_renders_figures_and_the_readme_table(tmp_path, monkeypatch):
                                    "target.transform": "identity", "correspondence.generator": "resnet"},
         "correspondence": {"best_eval_reward": 19.0, "best_step": 800}, "evaluate": None,
         "eval_curve": [{"step": "400", "eval_reward": "5.0"}, {"step": "800", "eval_reward": "19.0"}]}))
+    _write(m / "experiments/cartpole.json", json.dumps({
+        "name": "cartpole", "params": {"env.game": "CartPole-v1", "lambda_cyc": 0, "lambda_q": 0,
+                                       "lambda_m": 100, "target.transform": "signed_permutation",
+                                       "correspondence.generator": "linear"},
+        "correspondence": {"best_eval_reward": 500.0, "best_step": 500},
+        "evaluate": {"transfer_mean_reward": 500.0, "transfer_ci95": 0.0, "transfer_ratio": 1.0},
+        "finetune": {"threshold": 475.0, "window_games": 20, "budget_steps": 400000,
+                     "scratch_censored": False, "training_time_reduction": 0.75,
+                     "steps_to_threshold_transfer": 20000, "steps_to_threshold_naive": None,
+                     "steps_to_threshold_scratch": 80000},
+        "eval_curve": [{"step": "250", "eval_reward": "40.0"}, {"step": "500", "eval_reward": "500.0"}]}))
     report.main([])
-    for name in ("finetune_curves.png", "correspondence_eval.png", "source_curve.png"):
+    for name in ("finetune_curves.png", "correspondence_eval.png", "source_curve.png",
+                 "cartpole_correspondence_eval.png"):
         with Image.open(m / "figures" / name) as im:
             assert im.size[0] > 400 and im.size[1] > 200
     readme = (tmp_path / "README.md").read_text()
     assert "STALE" not in readme and readme.endswith("tail\n")
     table = readme.split(report.START)[1].split(report.END)[0]
-    row = "| default (dvc repro) | rot90 | rotation | 0, 0, 10 | 20.6 | 200 | -89.8 | 19.5 ± 0.4 | 0.98 |"
+    row = ("| default (dvc repro) | pong | rot90 | rotation | 0, 0, 10 | 20.6 | 200 | -89.8 | 19.5 ± 0.4 "
+           "| 0.98 |")
     assert row in table
-    assert "| exp1 | identity | resnet | 1, 1, 1 | 19.0 | 800 |" in table
+    assert "| exp1 | pong | identity | resnet | 1, 1, 1 | 19.0 | 800 |" in table
+    assert "| cartpole | CartPole-v1 | signed_permutation | linear | 0, 0, 100 | 500.0 | 500 | – |" in table
+    assert "Fine-tuning on CartPole-v1 through a signed_permutation (experiment cartpole)" in table
+    assert "| from scratch | – | – | 80,000 |" in table
     assert "about +19 within about 8k steps" in table  # the paper's figure beside Experiment 1
     assert "not reached" in table and "lower bound" in table
     assert os.path.isfile(m / "results.md")

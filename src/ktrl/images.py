@@ -21,7 +21,7 @@ def frames_grid(rows: list[np.ndarray], gap: int = 2) -> np.ndarray:
 
 
 def save_png(path: str | Path, image: np.ndarray, scale: int = 3) -> None:
-    """Save a (H,W) uint8 image, each pixel a scale x scale block, atomically."""
+    """Save a (H,W) grey or (H,W,3) RGB uint8 image, each pixel a scale x scale block, atomically."""
     img = Image.fromarray(np.ascontiguousarray(image)).resize(
         (image.shape[1] * scale, image.shape[0] * scale), Image.NEAREST)
     with atomic_path(path) as tmp:

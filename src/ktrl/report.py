@@ -28,9 +28,10 @@ EXPERIMENTS = METRICS / "experiments"
 FIGURES = METRICS / "figures"
 README = Path("README.md")
 START, END = "<!-- results:start -->", "<!-- results:end -->"
-PARAM_KEYS = ("lambda_cyc", "lambda_q", "lambda_m", "target.transform", "correspondence.generator",
-              "correspondence.steps")
-METRIC_FILES = ("metrics/correspondence.json", "metrics/evaluate.json")
+PARAM_KEYS = ("env.game", "lambda_cyc", "lambda_q", "lambda_m", "target.transform",
+              "correspondence.generator", "correspondence.steps")
+METRIC_FILES = ("metrics/correspondence.json", "metrics/evaluate.json", "metrics/finetune.json")
+STRIPS = "metrics/figures/correspondence_strips"
 
 # The paper's figures, read off by DESIGN.md: best reward of Q_S(G_T(s)) on the target.
 PAPER = {
@@ -82,9 +83,21 @@ def collect_experiments(root: Path = Path(".")) -> list[str]:
                     "name": name, "rev": rev["rev"], "params": {k: params.get(k) for k in PARAM_KEYS},
                     "correspondence": metrics["metrics/correspondence.json"],
                     "evaluate": metrics["metrics/evaluate.json"],
+                    "finetune": metrics["metrics/finetune.json"],
                     "eval_curve": list(csv.DictReader(curve.splitlines())) if curve else []})
+                best = (metrics["metrics/correspondence.json"] or {}).get("best_step")
+                if best is not None:  # the picture of the kept G_T, as the experiment drew it
+                    png = subprocess.run(["git", "show", f"{rev['rev']}:{STRIPS}/step_{best:06d}.png"],
+                                         cwd=root, capture_output=True).stdout
+                    if png:
+                        with atomic_path(root / FIGURES / "experiments" / f"{name}_best_g_t.png") as tmp:
+                            tmp.write_bytes(png)
                 names.append(name)
     return names
+
+
+def is_vector(params: dict[str, Any]) -> bool:
+    return "-v" in str(params.get("env.game") or "")
 
 
 def _label(params: dict[str, Any]) -> str:
@@ -128,31 +141,35 @@ def load_rows() -> list[dict[str, Any]]:
 
 
 def results_table(rows: list[dict[str, Any]]) -> str:
-    head = ("| run | target | generator | lambdas (cyc, q, m) | best eval reward (5 games) | at step "
+    head = ("| run | task | target | generator | lambdas (cyc, q, m) | best eval reward | at step "
             "| angle | transfer reward (30 games) ± 95% CI | transfer ratio | wall s | paper |\n"
-            "|---|---|---|---|---|---|---|---|---|---|---|")
+            "|---|---|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for r in rows:
         p, c, e = r["params"], r.get("correspondence") or {}, r.get("evaluate") or {}
         label = _label(p)
         transfer = (f"{_fmt(e.get('transfer_mean_reward'))} ± {_fmt(e.get('transfer_ci95'))}"
                     if e else "–")
+        paper = ("– (the paper shows Atari only)" if is_vector(p)
+                 else PAPER.get((str(p.get("target.transform")), label), "–"))
         lines.append("| " + " | ".join([
-            r["name"], str(p.get("target.transform")), str(p.get("correspondence.generator")),
+            r["name"], str(p.get("env.game") or "pong"), str(p.get("target.transform")),
+            str(p.get("correspondence.generator")),
             f"{_fmt(p.get('lambda_cyc'), 0)}, {_fmt(p.get('lambda_q'), 0)}, {_fmt(p.get('lambda_m'), 0)}",
             _fmt(c.get("best_eval_reward")), _fmt(c.get("best_step")),
             _fmt(c.get("angle_degrees")) if c.get("angle_degrees") is not None else "–",
-            transfer, _fmt(e.get("transfer_ratio"), 2), _fmt(c.get("wall_seconds"), 0),
-            PAPER.get((str(p.get("target.transform")), label), "–")]) + " |")
+            transfer, _fmt(e.get("transfer_ratio"), 2), _fmt(c.get("wall_seconds"), 0), paper]) + " |")
     return "\n".join(lines)
 
 
-def finetune_table() -> str:
-    path = METRICS / "finetune.json"
-    if not path.is_file():
-        return ""
-    f = json.loads(path.read_text())
-    lines = [f"Fine-tuning on rotated Pong, {f['budget_steps']:,} agent steps per arm, threshold "
+def finetune_table(f: dict[str, Any] | None = None, task: str = "rotated Pong") -> str:
+    """The fine-tuning comparison: of the default run (metrics/finetune.json), or `f`."""
+    if f is None:
+        path = METRICS / "finetune.json"
+        if not path.is_file():
+            return ""
+        f = json.loads(path.read_text())
+    lines = [f"Fine-tuning on {task}, {f['budget_steps']:,} agent steps per arm, threshold "
              f"{f['threshold']:g} (mean of the last {f['window_games']} games):", "",
              "| arm | first 20 games | last 20 games | steps to threshold |", "|---|---|---|---|"]
     for arm, name in (("transfer", "Q_S∘C, C fixed (transfer)"), ("naive", "Q_S without C (naive)"),
@@ -195,9 +212,23 @@ def render_figures(rows: list[dict[str, Any]]) -> list[Path]:
         ax.legend(loc="center left")
         out.append(_save(fig, "finetune_curves.png"))
         plt.close(fig)
-    if rows:
+    frame_rows = [r for r in rows if not is_vector(r["params"])]
+    vector_rows = [r for r in rows if is_vector(r["params"])]
+    for r in vector_rows:
+        pts = [{k: float(v) for k, v in p.items()} for p in r.get("eval_curve") or []]
+        if pts:
+            fig, ax = plt.subplots(figsize=(7, 3.5))
+            ax.plot([p["step"] for p in pts], [p["eval_reward"] for p in pts], marker="o", color="tab:green")
+            ax.set(xlabel="correspondence updates", ylabel="mean return of Q_S(G_T(s))",
+                   ylim=(0, 520), title=f"{r['name']}: {r['params'].get('env.game')} through a "
+                                        f"{r['params'].get('target.transform')} of its state, "
+                                        f"{r['params'].get('correspondence.generator')} G_T")
+            ax.grid(alpha=0.3)
+            out.append(_save(fig, f"{r['name']}_correspondence_eval.png"))
+            plt.close(fig)
+    if frame_rows:
         fig, ax = plt.subplots(figsize=(7, 4))
-        for r in rows:
+        for r in frame_rows:
             pts = [{k: float(v) for k, v in p.items()} for p in r.get("eval_curve") or []]
             if pts:
                 ax.plot([p["step"] for p in pts], [p["eval_reward"] for p in pts], marker="o",
@@ -243,6 +274,11 @@ def main(argv: list[str] | None = None) -> None:
         rows = load_rows()
         paths = render_figures(rows)
         table = results_table(rows) + "\n\n" + finetune_table()
+        for r in rows:
+            if is_vector(r["params"]) and r.get("finetune"):
+                table += "\n\n" + finetune_table(r["finetune"], f"{r['params'].get('env.game')} through a "
+                                                               f"{r['params'].get('target.transform')} "
+                                                               f"(experiment {r['name']})")
         with atomic_path(METRICS / "results.md") as tmp:
             tmp.write_text(table + "\n")
         write_readme_table(table)

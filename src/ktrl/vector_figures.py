@@ -6,7 +6,8 @@ the map itself: G_T composed with the target map T, fitted as an affine map of t
 is the identity (M = I, c = 0) exactly when G_T undoes T. M is reported in standard units of each
 dimension (M_ij * std_j / std_i over the sample), so that an entry says how much of dimension j's
 typical variation leaks into dimension i, whatever the dimensions' scales. The heatmap shows that
-M, +1 white, 0 grey, -1 black, one cell per pair of dimensions.
+M, +1 red, 0 white, -1 blue, one cell per pair of dimensions (row i: output dimension, column j:
+true state dimension).
 """
 
 from __future__ import annotations
@@ -36,11 +37,14 @@ def composite_map(g_t: nn.Module, obs_t: np.ndarray, target_map: VectorMap,
 
 
 def heatmap(matrix: np.ndarray, cell: int = 16) -> np.ndarray:
-    """(d,d) values -> (d*cell, d*cell) uint8 image, [-1, 1] onto [0, 255], grid lines white."""
-    gray = np.round((np.clip(matrix, -1.0, 1.0) + 1.0) * 127.5).astype(np.uint8)
-    img = np.kron(gray, np.ones((cell, cell), np.uint8))
-    img[::cell, :] = 255
-    img[:, ::cell] = 255
+    """(d,d) values -> (d*cell, d*cell, 3) uint8 RGB image: +1 red, 0 white, -1 blue, values
+    beyond clipped; grey grid lines. The identity is a red diagonal on white."""
+    v = np.clip(matrix, -1.0, 1.0)
+    pos, neg = np.clip(v, 0, 1), np.clip(-v, 0, 1)
+    rgb = np.stack([1 - neg, 1 - pos - neg, 1 - pos], -1)  # red keeps R, blue keeps B
+    img = np.kron(np.round(rgb * 255).astype(np.uint8), np.ones((cell, cell, 1), np.uint8))
+    img[::cell, :] = 160
+    img[:, ::cell] = 160
     return img
 
 
