@@ -195,3 +195,15 @@ def test_vector_memory_round_trip_records_the_map(tmp_path):
     assert VectorMap.from_attrs(got["target_map"]).matrix.tolist() == tmap.matrix.tolist()
     with pytest.raises(KtError, match="attribute 'map_seed' is 3, expected 4"):
         read_memory(tmp_path / "t.zarr", expect=VECTORS.target_expect(TargetConfig("affine", 4)))
+
+
+def test_preset_flags_are_dvc_set_flags_of_real_keys():
+    from ktrl.presets import flags, preset_params
+
+    out = flags("cartpole")
+    assert all(f.startswith("-S ") and "=" in f for f in out)
+    assert "-S env.game=CartPole-v1" in out and "-S target.transform=signed_permutation" in out
+    params = preset_params("cartpole", ROOT / "params.yaml")
+    assert params.env.game == "CartPole-v1" and params.correspondence.generator == "linear"
+    with pytest.raises(KeyError, match="source.nope: not a params key"):
+        apply(yaml.safe_load((ROOT / "params.yaml").read_text()), {"source.nope": 1})

@@ -22,7 +22,8 @@ from ktrl.config import Params, load_params
 from ktrl.dqn import train_dqn
 from ktrl.envs import AtariEnvs
 from ktrl.pqn import train_pqn
-from ktrl.state_format import FRAMES
+from ktrl.presets import preset_params
+from ktrl.state_format import FRAMES, state_format
 
 
 def env_steps_per_second(params: Params, num_envs: int, seconds: float) -> float:
@@ -73,17 +74,25 @@ def correspondence_steps_per_second(params: Params, generator: str, seconds: flo
     from ktrl.image_pool import ImagePool
     from ktrl.networks import QNetwork
     from ktrl.play import Transitions
+    from ktrl.vector_env_model import VectorEnvModel
 
     cfg = dataclasses.replace(params.correspondence, generator=generator)
     device = torch.device("cpu")
     rng = np.random.default_rng(0)
     n = 256
-    obs = rng.integers(0, 256, (n, 4, 84, 84), dtype=np.uint8)
+    fmt = state_format(params.env)
+    if fmt is FRAMES:
+        obs = rng.integers(0, 256, (n, 4, 84, 84), dtype=np.uint8)
+        q_net = QNetwork(6, params.source.width, params.source.layer_norm)
+        f = EnvModel(6, params.env_model.filters, params.env_model.blocks)
+    else:
+        obs = rng.standard_normal((n, 4)).astype(np.float32)
+        q_net = fmt.q_network(6, (4,), params.source)
+        f = VectorEnvModel(6, 4, params.env_model.hidden)
+    q_net, f = q_net.eval().requires_grad_(False), f.eval().requires_grad_(False)
     mem = Transitions(obs, rng.integers(0, 6, n), np.zeros(n, np.float32), obs, np.zeros(n, bool),
                       np.zeros(n, bool))
-    q_net = QNetwork(6, params.source.width, params.source.layer_norm).eval().requires_grad_(False)
-    f = EnvModel(6, params.env_model.filters, params.env_model.blocks).eval().requires_grad_(False)
-    models = make_models(cfg, device)
+    models = make_models(cfg, device, fmt, obs.shape[1:])
     opts = make_optimizers(models, cfg)
     pools = (ImagePool(cfg.pool_size, rng), ImagePool(cfg.pool_size, rng))
     weights = {"gan": 1.0, "cyc": params.lambda_cyc, "q": params.lambda_q, "m": params.lambda_m}
@@ -132,6 +141,14 @@ def main() -> None:
     for generator in ("rotation", "resnet", "resnet_rotation"):
         rate = correspondence_steps_per_second(params, generator, args.seconds / 2)
         print(f"  {generator:16s}: {rate:8.2f} updates/s")
+    vec = preset_params("cartpole", args.params)
+    v, vc = vec.source, vec.correspondence
+    print(f"vector states ({vec.env.game}, preset cartpole, MLP {v.mlp_hidden}x2):")
+    print(f"  pqn learning ({v.pqn.num_envs} envs)        : "
+          f"{learning_steps_per_second(vec, 'pqn', args.seconds):8.0f} agent steps/s")
+    for generator in ("linear", "mlp"):
+        rate = correspondence_steps_per_second(vec, generator, args.seconds / 2)
+        print(f"  correspondence, {generator:6s}, batch {vc.batch_size}: {rate:8.2f} updates/s")
 
 
 if __name__ == "__main__":

@@ -10,7 +10,10 @@ from __future__ import annotations
 
 import argparse
 import copy
+from pathlib import Path
 from typing import Any
+
+from ktrl.config import Params, check_state_format, parse, read_yaml
 
 PRESETS: dict[str, dict[str, Any]] = {
     "cartpole": {
@@ -75,6 +78,12 @@ def apply(params: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
             raise KeyError(f"{dotted}: not a params key")
         node[last] = value
     return out
+
+
+def preset_params(name: str, path: str | Path = "params.yaml") -> Params:
+    """params.yaml with the preset applied, validated."""
+    data = apply(read_yaml(path), PRESETS[name])
+    return check_state_format(parse(Params, data, f"{Path(path).name} + preset {name}: "))
 
 
 def flags(name: str) -> list[str]:
