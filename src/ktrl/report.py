@@ -63,9 +63,11 @@ def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def collect_experiments(root: Path = Path(".")) -> list[str]:
-    """Write metrics/experiments/<name>.json for every named experiment of the current commit."""
-    proc = subprocess.run(["dvc", "exp", "show", "--json"], cwd=root, capture_output=True, text=True)
+def collect_experiments(root: Path = Path("."), rev: str | None = None) -> list[str]:
+    """Write metrics/experiments/<name>.json for every named experiment of the current commit
+    (or of `rev`, for experiments based on an earlier commit)."""
+    cmd = ["dvc", "exp", "show", "--json"] + (["--rev", rev] if rev else [])
+    proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True)
     if proc.returncode != 0:
         raise KtError(f"dvc exp show failed: {proc.stderr.strip().splitlines()[-1] if proc.stderr else ''}")
     names = []
@@ -265,10 +267,11 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("command", nargs="?", choices=["render", "collect"], default="render")
+    parser.add_argument("--rev", help="collect: the experiments based on this commit (default HEAD)")
     args = parser.parse_args(argv)
     try:
         if args.command == "collect":
-            names = collect_experiments()
+            names = collect_experiments(rev=args.rev)
             print(f"collected {len(names)} experiments: {', '.join(names)}")
             return
         rows = load_rows()
