@@ -207,3 +207,16 @@ def test_preset_flags_are_dvc_set_flags_of_real_keys():
     assert params.env.game == "CartPole-v1" and params.correspondence.generator == "linear"
     with pytest.raises(KeyError, match="source.nope: not a params key"):
         apply(yaml.safe_load((ROOT / "params.yaml").read_text()), {"source.nope": 1})
+
+
+def test_vector_env_model_resumes_from_its_last_epoch(tmp_path, capsys):
+    from ktrl.checkpoint import Checkpointer
+
+    data, _ = _cartpole_memory(600)
+    one = EnvModelSettings(8, 3, 1, 64, 0.003, 0.1, 5.0, 0.05, False)
+    ckpt = Checkpointer("vec", {"k": 1}, root=tmp_path)
+    _, first = train_vector_env_model(data, 2, one, 16, torch.device("cpu"), 0, ckpt)
+    two = dataclasses.replace(one, epochs=2)
+    _, m = train_vector_env_model(data, 2, two, 16, torch.device("cpu"), 0, ckpt)
+    assert "resuming from checkpoint at epoch 1" in capsys.readouterr().err
+    assert [h["epoch"] for h in m["history"]] == [1, 2] and m["history"][0] == first["history"][0]

@@ -131,7 +131,8 @@ class TargetConfig:
 
 @dataclasses.dataclass(frozen=True)
 class EnvModelConfig:
-    """Stage train_env_model: F_S, (s_t, a_t) -> s_t+1, learned on M_S."""
+    """Stage train_env_model: F_S, (s_t, a_t) -> s_t+1, learned on M_S. Vector states use
+    hidden, epochs, batch_size, lr and val_fraction; the other keys are the frame model's."""
 
     filters: int = field("filters of the first layer of the ResNet (the paper: 64)", ge=1)
     blocks: int = field("residual blocks; the action enters the middle one (the paper: 9)", ge=1)

@@ -32,7 +32,6 @@ from ktrl.play import Transitions
 
 class StateFormat:
     name: str
-    generators: tuple[str, ...]
     picture_transitions: int  # transitions shown in the environment model's picture
 
     def open_envs(self, env_cfg: EnvConfig, num_envs: int, seed: int,
@@ -89,7 +88,6 @@ class StateFormat:
 
 class Frames(StateFormat):
     name = "frames"
-    generators = ("rotation", "resnet", "resnet_rotation")
     picture_transitions = 6
 
     def open_envs(self, env_cfg, num_envs, seed, target=None):
@@ -145,7 +143,6 @@ class Frames(StateFormat):
 
 class Vectors(StateFormat):
     name = "vectors"
-    generators = ("linear", "mlp")
     picture_transitions = 48
 
     def open_envs(self, env_cfg, num_envs, seed, target=None):
