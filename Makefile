@@ -2,7 +2,7 @@
 # `make test` installs the test tools, then runs ruff and the test suite.
 PYTHON ?= python3
 
-.PHONY: install install-dev repro test bench report
+.PHONY: install install-dev repro test bench report cartpole
 
 install:
 	$(PYTHON) -m pip install -q -e .
@@ -22,3 +22,6 @@ bench: install
 
 report: install
 	$(PYTHON) -m ktrl.report
+
+cartpole: install  # the vector-state experiment as a named DVC experiment (about 2 minutes)
+	DVC_NO_ANALYTICS=1 dvc exp run -n cartpole $$($(PYTHON) -m ktrl.presets cartpole)
