@@ -46,10 +46,12 @@ def test_report_renders_figures_and_the_readme_table(tmp_path, monkeypatch):
                      "scratch_censored": False, "training_time_reduction": 0.75,
                      "steps_to_threshold_transfer": 20000, "steps_to_threshold_naive": None,
                      "steps_to_threshold_scratch": 80000},
-        "eval_curve": [{"step": "250", "eval_reward": "40.0"}, {"step": "500", "eval_reward": "500.0"}]}))
+        "eval_curve": [{"step": "250", "eval_reward": "40.0"}, {"step": "500", "eval_reward": "500.0"}],
+        "finetune_curves": {arm: [{"step": "5000", "games": "20", "reward": r}] for arm, r in
+                            (("transfer", "500"), ("naive", "30"), ("scratch", "25"))}}))
     report.main([])
     for name in ("finetune_curves.png", "correspondence_eval.png", "source_curve.png",
-                 "cartpole_correspondence_eval.png"):
+                 "cartpole_correspondence_eval.png", "cartpole_finetune_curves.png"):
         with Image.open(m / "figures" / name) as im:
             assert im.size[0] > 400 and im.size[1] > 200
     readme = (tmp_path / "README.md").read_text()

@@ -32,6 +32,8 @@ PARAM_KEYS = ("env.game", "lambda_cyc", "lambda_q", "lambda_m", "target.transfor
               "correspondence.generator", "correspondence.steps")
 METRIC_FILES = ("metrics/correspondence.json", "metrics/evaluate.json", "metrics/finetune.json")
 STRIPS = "metrics/figures/correspondence_strips"
+ARMS = (("transfer", "Q_S∘C, C fixed (transfer)", "tab:green"),
+        ("naive", "Q_S without C (naive fine-tune)", "tab:orange"), ("scratch", "from scratch", "tab:gray"))
 
 # The paper's figures, read off by DESIGN.md: best reward of Q_S(G_T(s)) on the target.
 PAPER = {
@@ -63,6 +65,12 @@ def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def _git_csv(root: Path, rev: str, path: str) -> list[dict[str, str]]:
+    """The rows of a CSV file as an experiment's commit holds it (none if it holds none)."""
+    text = subprocess.run(["git", "show", f"{rev}:{path}"], cwd=root, capture_output=True, text=True).stdout
+    return list(csv.DictReader(text.splitlines())) if text else []
+
+
 def collect_experiments(root: Path = Path("."), rev: str | None = None) -> list[str]:
     """Write metrics/experiments/<name>.json for every named experiment of the current commit
     (or of `rev`, for experiments based on an earlier commit)."""
@@ -79,14 +87,14 @@ def collect_experiments(root: Path = Path("."), rev: str | None = None) -> list[
                     continue
                 params = _flat((data.get("params") or {}).get("params.yaml", {}).get("data", {}))
                 metrics = {f: (data.get("metrics") or {}).get(f, {}).get("data") for f in METRIC_FILES}
-                curve = subprocess.run(["git", "show", f"{rev['rev']}:metrics/plots/correspondence_eval.csv"],
-                                       cwd=root, capture_output=True, text=True).stdout
                 write_json(root / EXPERIMENTS / f"{name}.json", {
                     "name": name, "rev": rev["rev"], "params": {k: params.get(k) for k in PARAM_KEYS},
                     "correspondence": metrics["metrics/correspondence.json"],
                     "evaluate": metrics["metrics/evaluate.json"],
                     "finetune": metrics["metrics/finetune.json"],
-                    "eval_curve": list(csv.DictReader(curve.splitlines())) if curve else []})
+                    "eval_curve": _git_csv(root, rev["rev"], "metrics/plots/correspondence_eval.csv"),
+                    "finetune_curves": {arm: _git_csv(root, rev["rev"], f"metrics/plots/finetune_{arm}.csv")
+                                        for arm, _, _ in ARMS} if metrics["metrics/finetune.json"] else {}})
                 best = (metrics["metrics/correspondence.json"] or {}).get("best_step")
                 if best is not None:  # the picture of the kept G_T, as the experiment drew it
                     png = subprocess.run(["git", "show", f"{rev['rev']}:{STRIPS}/step_{best:06d}.png"],
@@ -193,6 +201,22 @@ def _save(fig, name: str) -> Path:
     return path
 
 
+def _finetune_figure(plt, arms: dict[str, list[dict[str, float]]], ylim: tuple[float, float], title: str,
+                     name: str, x: str = "games") -> Path:
+    """The three fine-tuning arms against games played (x="games") or agent steps (x="step")."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for arm, label, color in ARMS:
+        pts = arms.get(arm) or []
+        ax.plot([p[x] for p in pts], [p["reward"] for p in pts], label=label, color=color)
+    ax.set(xlabel="games played" if x == "games" else "agent steps", ylabel="mean score of the last 20 games",
+           ylim=ylim, title=title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best")
+    path = _save(fig, name)
+    plt.close(fig)
+    return path
+
+
 def render_figures(rows: list[dict[str, Any]]) -> list[Path]:
     import matplotlib
 
@@ -200,23 +224,19 @@ def render_figures(rows: list[dict[str, Any]]) -> list[Path]:
     import matplotlib.pyplot as plt
 
     out = []
-    arms = {arm: read_csv(METRICS / f"plots/finetune_{arm}.csv") for arm in ("transfer", "naive", "scratch")}
+    arms = {arm: read_csv(METRICS / f"plots/finetune_{arm}.csv") for arm, _, _ in ARMS}
     if any(arms.values()):
-        fig, ax = plt.subplots(figsize=(7, 4))
-        for arm, label, color in (("transfer", "Q_S∘C, C fixed (transfer)", "tab:green"),
-                                  ("naive", "Q_S without C (naive fine-tune)", "tab:orange"),
-                                  ("scratch", "from scratch", "tab:gray")):
-            pts = arms[arm]
-            ax.plot([p["games"] for p in pts], [p["reward"] for p in pts], label=label, color=color)
-        ax.set(xlabel="games played", ylabel="mean score of the last 20 games", ylim=(-21.5, 21.5),
-               title="Learning rotated Pong")
-        ax.grid(alpha=0.3)
-        ax.legend(loc="center left")
-        out.append(_save(fig, "finetune_curves.png"))
-        plt.close(fig)
+        out.append(_finetune_figure(plt, arms, (-21.5, 21.5), "Learning rotated Pong", "finetune_curves.png"))
     frame_rows = [r for r in rows if not is_vector(r["params"])]
     vector_rows = [r for r in rows if is_vector(r["params"])]
     for r in vector_rows:
+        curves = {arm: [{k: float(v) for k, v in p.items()} for p in pts]
+                  for arm, pts in (r.get("finetune_curves") or {}).items()}
+        if any(curves.values()):
+            out.append(_finetune_figure(plt, curves, (0, 520), f"{r['name']}: learning "
+                                        f"{r['params'].get('env.game')} through a "
+                                        f"{r['params'].get('target.transform')}",
+                                        f"{r['name']}_finetune_curves.png", x="step"))
         pts = [{k: float(v) for k, v in p.items()} for p in r.get("eval_curve") or []]
         if pts:
             fig, ax = plt.subplots(figsize=(7, 3.5))
