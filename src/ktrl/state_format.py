@@ -10,6 +10,7 @@ correspondence learner, PQN, the memories and the evaluation are shared by both 
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 from typing import Any
 
@@ -30,27 +31,34 @@ from ktrl.envs import Envs
 from ktrl.play import Transitions
 
 
-class StateFormat:
+class StateFormat(ABC):
+    """What a state format provides; `Frames` and `Vectors` are the two."""
+
     name: str
     picture_transitions: int  # transitions shown in the environment model's picture
 
+    @abstractmethod
     def open_envs(self, env_cfg: EnvConfig, num_envs: int, seed: int,
                   target: TargetConfig | None = None) -> Envs:
         """The source task (target None) or the target task, as N environments."""
-        raise NotImplementedError
+        ...
 
+    @abstractmethod
     def q_network(self, n_actions: int, obs_shape: tuple[int, ...], cfg: SourceConfig) -> nn.Module:
-        raise NotImplementedError
+        ...
 
+    @abstractmethod
     def generator(self, cfg: CorrespondenceConfig, obs_shape: tuple[int, ...]) -> nn.Module:
-        raise NotImplementedError
+        ...
 
+    @abstractmethod
     def discriminator(self, cfg: CorrespondenceConfig, obs_shape: tuple[int, ...]) -> nn.Module:
-        raise NotImplementedError
+        ...
 
+    @abstractmethod
     def encode(self, states: torch.Tensor) -> np.ndarray:
         """Model-space states (a generator's output) -> observations as the environments give them."""
-        raise NotImplementedError
+        ...
 
     def memory_attrs(self, envs: Any) -> dict[str, Any]:
         """What a memory records about its states, beside the common attributes."""
@@ -60,21 +68,24 @@ class StateFormat:
         """Attributes the target memory must have for `target`."""
         return {"state_format": self.name, "transform": target.transform}
 
+    @abstractmethod
     def train_env_model(self, data: Transitions, n_actions: int, cfg: EnvModelConfig,
                         device: torch.device, seed: int, ckpt: Checkpointer | None = None
                         ) -> tuple[nn.Module, dict[str, Any]]:
         """F_S fitted on M_S, and its metrics (val_l1 beside copy_baseline_val_l1 and more)."""
-        raise NotImplementedError
+        ...
 
+    @abstractmethod
     def env_model_picture(self, model: nn.Module, data: Transitions, idx: np.ndarray,
                           device: torch.device) -> np.ndarray:
         """A uint8 image of F_S's predictions beside the real next states on `idx`."""
-        raise NotImplementedError
+        ...
 
+    @abstractmethod
     def mapping_picture(self, mem_t: Transitions, attrs_t: dict[str, Any],
                         device: torch.device) -> Callable[[nn.Module], np.ndarray]:
         """A function G_T -> uint8 image of what G_T does to target states."""
-        raise NotImplementedError
+        ...
 
     def mapping_metrics(self, g_t: nn.Module, mem_t: Transitions, attrs_t: dict[str, Any],
                         device: torch.device) -> dict[str, Any]:
@@ -83,7 +94,8 @@ class StateFormat:
 
     def prepare_generators(self, g_s: nn.Module, g_t: nn.Module, mem_s: Transitions,
                            mem_t: Transitions) -> None:
-        """Set whatever the generators take from the memories before learning (nothing)."""
+        """Set whatever the generators take from the memories before learning: nothing here."""
+        return None
 
 
 class Frames(StateFormat):
