@@ -131,6 +131,47 @@ def evaluate_env_model(model: EnvModel, data: Transitions, idx: np.ndarray, rng:
     return {k: v / len(idx) for k, v in sums.items()}
 
 
+def resume_epochs(ckpt: Checkpointer | None, model: nn.Module, opt: torch.optim.Optimizer,
+                  sched: torch.optim.lr_scheduler.LRScheduler,
+                  rng: np.random.Generator) -> tuple[list[dict[str, Any]], int]:
+    """Restore an environment model's training from its last finished epoch, if `ckpt` holds one;
+    returns (history so far, first epoch to run)."""
+    saved = ckpt.load() if ckpt is not None else None
+    if saved is None:
+        return [], 0
+    model.load_state_dict(saved["model"])
+    opt.load_state_dict(saved["opt"])
+    sched.load_state_dict(saved["sched"])
+    rng.bit_generator.state = saved["rng"]
+    print(f"resuming from checkpoint at epoch {saved['epoch']}", file=sys.stderr)
+    return saved["history"], saved["epoch"]
+
+
+def save_epoch(ckpt: Checkpointer | None, model: nn.Module, opt: torch.optim.Optimizer,
+               sched: torch.optim.lr_scheduler.LRScheduler, rng: np.random.Generator,
+               history: list[dict[str, Any]]) -> None:
+    """Checkpoint the state after the epoch that `history` ends with."""
+    if ckpt is not None:
+        ckpt.save({"model": model.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
+                   "rng": rng.bit_generator.state, "history": history, "epoch": history[-1]["epoch"]})
+
+
+def env_model_metrics(final: dict[str, float], train_idx: np.ndarray, val_idx: np.ndarray,
+                      history: list[dict[str, Any]], extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """metrics/env_model.json from the held-out figures of `evaluate_*env_model`."""
+    return {
+        "val_l1": final["l1"],
+        "copy_baseline_val_l1": final["copy"],
+        "val_l1_other_action": final["shuffled"],
+        "action_sensitivity_l1": final["sensitivity"],
+        "improvement_over_copy": 1.0 - final["l1"] / max(final["copy"], 1e-12),
+        **(extra or {}),
+        "train_transitions": len(train_idx),
+        "val_transitions": len(val_idx),
+        "history": history,
+    }
+
+
 def train_env_model(data: Transitions, n_actions: int, cfg: EnvModelSettings, device: torch.device,
                     seed: int, ckpt: Checkpointer | None = None) -> tuple[EnvModel, dict[str, Any]]:
     """Fit F on the training split with Adam and squared error on the new frame; measure L1 on
@@ -144,16 +185,7 @@ def train_env_model(data: Transitions, n_actions: int, cfg: EnvModelSettings, de
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     total = cfg.epochs * max(1, len(train_idx) // cfg.batch_size)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda i: 1.0 - i / max(1, total))
-    history: list[dict[str, Any]] = []
-    start = 0
-    saved = ckpt.load() if ckpt is not None else None
-    if saved is not None:
-        model.load_state_dict(saved["model"])
-        opt.load_state_dict(saved["opt"])
-        sched.load_state_dict(saved["sched"])
-        rng.bit_generator.state = saved["rng"]
-        history, start = saved["history"], saved["epoch"]
-        print(f"resuming from checkpoint at epoch {start}", file=sys.stderr)
+    history, start = resume_epochs(ckpt, model, opt, sched, rng)
     for epoch in range(start, cfg.epochs):
         model.train()
         perm = rng.permutation(train_idx)
@@ -175,25 +207,13 @@ def train_env_model(data: Transitions, n_actions: int, cfg: EnvModelSettings, de
             running, count = running + float(loss.detach()) * len(b), count + len(b)
         val = evaluate_env_model(model, data, val_idx, rng)
         history.append({"epoch": epoch + 1, "train_mse": running / max(1, count), "val_l1": val["l1"]})
-        if ckpt is not None:
-            ckpt.save({"model": model.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
-                       "rng": rng.bit_generator.state, "history": history, "epoch": epoch + 1})
+        save_epoch(ckpt, model, opt, sched, rng, history)
     final = evaluate_env_model(model, data, val_idx, rng)
     zone, model.dead_zone = model.dead_zone, 0.0
     smooth = evaluate_env_model(model, data, val_idx, rng)
     model.dead_zone = zone
-    metrics = {
-        "val_l1": final["l1"],
-        "copy_baseline_val_l1": final["copy"],
-        "val_l1_other_action": final["shuffled"],
-        "action_sensitivity_l1": final["sensitivity"],
-        "improvement_over_copy": 1.0 - final["l1"] / max(final["copy"], 1e-12),
-        "val_l1_without_dead_zone": smooth["l1"],
-        "dead_zone": model.dead_zone,
-        "train_transitions": len(train_idx),
-        "val_transitions": len(val_idx),
-        "history": history,
-    }
+    metrics = env_model_metrics(final, train_idx, val_idx, history,
+                                {"val_l1_without_dead_zone": smooth["l1"], "dead_zone": model.dead_zone})
     return model.eval(), metrics
 
 

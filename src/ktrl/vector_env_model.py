@@ -9,7 +9,6 @@ frame model: held-out L1 beside the copy baseline and beside F fed other actions
 
 from __future__ import annotations
 
-import sys
 from typing import Any
 
 import numpy as np
@@ -18,7 +17,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ktrl.checkpoint import Checkpointer
-from ktrl.env_model import EnvModelSettings, split_indices
+from ktrl.env_model import EnvModelSettings, env_model_metrics, resume_epochs, save_epoch, split_indices
 from ktrl.play import Transitions
 from ktrl.vector_networks import _mlp
 
@@ -83,16 +82,7 @@ def train_vector_env_model(data: Transitions, n_actions: int, cfg: EnvModelSetti
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     total = cfg.epochs * max(1, len(train_idx) // cfg.batch_size)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda i: 1.0 - i / max(1, total))
-    history: list[dict[str, Any]] = []
-    start = 0
-    saved = ckpt.load() if ckpt is not None else None
-    if saved is not None:
-        model.load_state_dict(saved["model"])
-        opt.load_state_dict(saved["opt"])
-        sched.load_state_dict(saved["sched"])
-        rng.bit_generator.state = saved["rng"]
-        history, start = saved["history"], saved["epoch"]
-        print(f"resuming from checkpoint at epoch {start}", file=sys.stderr)
+    history, start = resume_epochs(ckpt, model, opt, sched, rng)
     obs_all, act_all = torch.from_numpy(data.obs), torch.from_numpy(data.action)
     next_all = torch.from_numpy(data.next_obs)
     for epoch in range(start, cfg.epochs):
@@ -111,18 +101,7 @@ def train_vector_env_model(data: Transitions, n_actions: int, cfg: EnvModelSetti
             running, count = running + float(loss.detach()) * len(b), count + len(b)
         val = evaluate_vector_env_model(model, data, val_idx, rng)
         history.append({"epoch": epoch + 1, "train_mse": running / max(1, count), "val_l1": val["l1"]})
-        if ckpt is not None:
-            ckpt.save({"model": model.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
-                       "rng": rng.bit_generator.state, "history": history, "epoch": epoch + 1})
+        save_epoch(ckpt, model, opt, sched, rng, history)
     final = evaluate_vector_env_model(model, data, val_idx, rng)
-    metrics = {
-        "val_l1": final["l1"],
-        "copy_baseline_val_l1": final["copy"],
-        "val_l1_other_action": final["shuffled"],
-        "action_sensitivity_l1": final["sensitivity"],
-        "improvement_over_copy": 1.0 - final["l1"] / max(final["copy"], 1e-12),
-        "train_transitions": len(train_idx),
-        "val_transitions": len(val_idx),
-        "history": history,
-    }
+    metrics = env_model_metrics(final, train_idx, val_idx, history)
     return model.eval(), metrics
