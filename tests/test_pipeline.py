@@ -14,6 +14,7 @@ import yaml
 from conftest import read_json, run
 
 from ktrl.memory import read_memory
+from ktrl.presets import apply
 
 STAGES = ["train_source", "collect_source_memory", "collect_target_memory", "train_env_model",
           "learn_correspondence", "evaluate", "finetune_transfer", "finetune_naive", "finetune_scratch",
@@ -21,6 +22,12 @@ STAGES = ["train_source", "collect_source_memory", "collect_target_memory", "tra
 # What a lambda changes: the correspondence and what is downstream of it, never the baselines.
 # (compare_finetune reruns only when the transfer curve changed: at tiny sizes no game ends.)
 LAMBDA_STAGES = ["learn_correspondence", "evaluate", "finetune_transfer"]
+
+
+def _set_params(repo: Path, overrides: dict) -> None:
+    """Set dotted keys of the copy's params.yaml (an unknown key is refused)."""
+    path = repo / "params.yaml"
+    path.write_text(yaml.safe_dump(apply(yaml.safe_load(path.read_text()), overrides), sort_keys=False))
 
 
 def _ran(stdout: str) -> list[str]:
@@ -116,9 +123,7 @@ def test_repro_then_noop_then_lambda_experiment(repo: Path):
         assert exps["q1"][upstream]["data"] == exps["m0"][upstream]["data"]
 
     # The target memory does not depend on Q_S: changing the source agent does not recollect it.
-    params = yaml.safe_load((repo / "params.yaml").read_text())
-    params["source"]["pqn"]["lr"] = 0.0005
-    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    _set_params(repo, {"source.pqn.lr": 0.0005})
     third = run(["dvc", "repro"], repo)
     rerun = ["train_source", "collect_source_memory", "train_env_model", "learn_correspondence",
              "evaluate", "finetune_transfer", "finetune_naive", "finetune_scratch"]
@@ -126,9 +131,7 @@ def test_repro_then_noop_then_lambda_experiment(repo: Path):
 
 
 def test_killed_training_resumes_from_its_checkpoint(repo: Path):
-    params = yaml.safe_load((repo / "params.yaml").read_text())
-    params["source"]["total_steps"] = 6144
-    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    _set_params(repo, {"source.total_steps": 6144})
     _kill_after_first_checkpoint(repo, ["stages/train_source.py", "--model", "models/q_source.pt",
                                         "--metrics", "metrics/source.json",
                                         "--curve", "metrics/plots/source_curve.csv"], "train_source")
@@ -140,9 +143,7 @@ def test_killed_training_resumes_from_its_checkpoint(repo: Path):
 
 
 def test_bad_input_one_line_nonzero_no_output(repo: Path):
-    params = yaml.safe_load((repo / "params.yaml").read_text())
-    params["env"]["game"] = "pongg"
-    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    _set_params(repo, {"env.game": "pongg"})
     cmd = [sys.executable, "stages/train_source.py", "--model", "models/q.pt", "--metrics",
            "metrics/s.json", "--curve", "metrics/c.csv"]
     out = run(cmd, repo, check=False)
@@ -150,16 +151,13 @@ def test_bad_input_one_line_nonzero_no_output(repo: Path):
     assert out.stderr.strip().splitlines()[-1].startswith("error: env.game: unknown ALE game 'pongg'")
     assert not (repo / "models").exists() and not (repo / "metrics").exists()
 
-    params["env"]["game"] = "pong"
-    params["memory"]["transitions"] = 0
-    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    _set_params(repo, {"env.game": "pong", "memory.transitions": 0})
     out = run([sys.executable, "stages/collect_memory.py", "--role", "target", "--out", "data/t.zarr",
                "--metrics", "metrics/t.json"], repo, check=False)
     assert out.returncode == 2 and "memory.transitions: must be >= 1, got 0" in out.stderr
     assert not (repo / "data" / "t.zarr").exists()
 
-    params["memory"]["transitions"] = 10
-    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    _set_params(repo, {"memory.transitions": 10})
     out = run([sys.executable, "stages/collect_memory.py", "--role", "source", "--model", "models/none.pt",
                "--out", "data/s.zarr", "--metrics", "metrics/s.json"], repo, check=False)
     assert out.returncode == 2 and "models/none.pt: model file not found" in out.stderr
@@ -168,9 +166,7 @@ def test_bad_input_one_line_nonzero_no_output(repo: Path):
 
 def test_killed_correspondence_resumes_from_its_checkpoint(repo: Path):
     run(["dvc", "repro", "train_env_model", "collect_target_memory"], repo)
-    params = yaml.safe_load((repo / "params.yaml").read_text())
-    params["correspondence"].update(steps=200, eval_every=100)
-    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    _set_params(repo, {"correspondence.steps": 200, "correspondence.eval_every": 100})
     _kill_after_first_checkpoint(repo, [
         "stages/learn_correspondence.py", "--q-source", "models/q_source.pt",
         "--env-model", "models/env_model.pt", "--source-memory", "data/memories/source.zarr",
@@ -185,9 +181,8 @@ def test_killed_correspondence_resumes_from_its_checkpoint(repo: Path):
 
 
 def test_ctrl_c_saves_a_checkpoint_and_exits_non_zero(repo: Path):
-    params = yaml.safe_load((repo / "params.yaml").read_text())
-    params["source"].update(total_steps=10_000_000, checkpoint_seconds=1e6)  # only Ctrl-C saves
-    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    # only Ctrl-C saves a checkpoint
+    _set_params(repo, {"source.total_steps": 10_000_000, "source.checkpoint_seconds": 1e6})
     cmd = [sys.executable, "stages/train_source.py", "--model", "models/q_source.pt",
            "--metrics", "metrics/source.json", "--curve", "metrics/plots/source_curve.csv"]
     proc = subprocess.Popen(cmd, cwd=repo, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -208,9 +203,7 @@ def test_ctrl_c_saves_a_checkpoint_and_exits_non_zero(repo: Path):
 
 def test_killed_finetune_resumes_from_its_checkpoint(repo: Path):
     run(["dvc", "repro", "learn_correspondence"], repo)
-    params = yaml.safe_load((repo / "params.yaml").read_text())
-    params["finetune"]["total_steps"] = 6144
-    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    _set_params(repo, {"finetune.total_steps": 6144})
     _kill_after_first_checkpoint(repo, [
         "stages/finetune.py", "--arm", "transfer", "--q-source", "models/q_source.pt",
         "--g-target", "models/g_target.pt", "--model", "models/q_finetune_transfer.pt",
@@ -224,9 +217,7 @@ def test_killed_finetune_resumes_from_its_checkpoint(repo: Path):
 
 def test_killed_env_model_resumes_from_its_last_epoch(repo: Path):
     run(["dvc", "repro", "collect_source_memory"], repo)
-    params = yaml.safe_load((repo / "params.yaml").read_text())
-    params["env_model"]["epochs"] = 40
-    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    _set_params(repo, {"env_model.epochs": 40})
     _kill_after_first_checkpoint(repo, [
         "stages/train_env_model.py", "--memory", "data/memories/source.zarr",
         "--model", "models/env_model.pt", "--metrics", "metrics/env_model.json",

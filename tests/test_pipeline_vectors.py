@@ -18,10 +18,9 @@ from ktrl.vector_envs import vector_map
 
 
 def test_cartpole_pipeline_transfers_through_a_signed_permutation(repo: Path):
-    params = apply(yaml.safe_load((repo / "params.yaml").read_text()), PRESETS["cartpole"])
+    # The preset on the real params.yaml (its real sizes, not the copy's tiny ones), on the CPU.
     base = yaml.safe_load((Path(__file__).resolve().parents[1] / "params.yaml").read_text())
-    for section in ("source", "memory", "env_model", "correspondence", "evaluate", "finetune"):
-        params[section] = apply(base, PRESETS["cartpole"])[section]  # the real sizes, not tiny ones
+    params = apply(base, {**PRESETS["cartpole"], "device": "cpu"})
     (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     run(["git", "commit", "-qam", "cartpole"], repo)
     start = time.perf_counter()
