@@ -79,11 +79,13 @@ correspondence:
   generator: rotation   # frames: rotation | resnet | resnet_rotation; vector states: linear | mlp
   filters: 16
   blocks: 3
+  downsampling: 2       # stride-2 layers of the ResNet generator (CycleGAN's 2)
   disc_filters: 32
   disc_layers: 3
   hidden: 64            # vector-state tasks only, as disc_hidden
   disc_hidden: 64
   gan_mode: lsgan
+  cycle_change_weight: 0.0  # > 0 weights L_cyc's moving pixels (ball, paddles) by 1 + this
   steps: 1200
   batch_size: 16
   lr: 0.0002

@@ -6,7 +6,15 @@ import torch
 from conftest import tiny_params
 
 from ktrl.config import Params, parse
-from ktrl.correspondence import make_models, make_optimizers, sample_batch, update
+from ktrl.correspondence import (
+    build_generator,
+    load_generator,
+    make_models,
+    make_optimizers,
+    sample_batch,
+    save_generator,
+    update,
+)
 from ktrl.env_model import EnvModel
 from ktrl.image_pool import ImagePool
 from ktrl.networks import QNetwork
@@ -106,3 +114,14 @@ def test_angle_search_finds_the_inverse_of_an_unknown_quarter_turn():
         if torch.allclose(undo(turned), template, atol=1e-4):
             matched.append(candidate)
     assert len(matched) == 1 and abs(found - matched[0]) <= 7.5
+
+
+@pytest.mark.parametrize("kind", ["resnet", "resnet_rotation"])
+def test_a_saved_generator_comes_back_with_its_downsampling(tmp_path, kind):
+    g = build_generator(kind, 4, 1, downsampling=1).eval()
+    save_generator(tmp_path / "g.pt", g, {"best_eval_reward": 0.0})
+    back = load_generator(tmp_path / "g.pt")
+    resnet = back if kind == "resnet" else back.resnet
+    assert resnet.arch["downsampling"] == 1 and len(resnet.down) == 4 + 3
+    x = torch.rand(2, 4, 84, 84)
+    torch.testing.assert_close(back(x), g(x))

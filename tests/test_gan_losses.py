@@ -1,6 +1,6 @@
 import torch
 
-from ktrl.gan_losses import cycle_loss, gan_loss, model_loss, q_loss, weighted_sum
+from ktrl.gan_losses import cycle_loss, gan_loss, model_loss, motion_weights, q_loss, weighted_sum
 
 
 def test_gan_loss_by_hand():
@@ -43,3 +43,15 @@ def test_zero_weight_removes_the_gradient_of_its_term():
     total = weighted_sum({"gan": x * x, "m": 5 * y}, {"gan": 1.0, "m": 0.0})
     total.backward()
     assert x.grad == 4.0 and y.grad == 0.0
+
+
+def test_change_weighted_cycle_loss_by_hand():
+    # one stack of 2 frames, 1x2 pixels: the left pixel moves (0 -> 1), the right one stays at 0.5
+    real = torch.tensor([[[[0.0, 0.5]], [[1.0, 0.5]]]])
+    rec = torch.tensor([[[[0.5, 0.5]], [[0.5, 0.75]]]])
+    torch.testing.assert_close(motion_weights(real, 3.0), torch.tensor([[[[4.0, 1.0]]]]))
+    # errors 0.5, 0, 0.5, 0.25; weights 4, 1, 4, 1 -> (2 + 0 + 2 + 0.25) / 4 per direction
+    expected = torch.tensor(2 * 4.25 / 4)
+    torch.testing.assert_close(cycle_loss(real, rec, real, rec, change_weight=3.0), expected)
+    torch.testing.assert_close(cycle_loss(real, rec, real, rec, change_weight=0.0),
+                               torch.tensor(2 * 1.25 / 4))

@@ -20,6 +20,19 @@ def test_shapes_and_value_ranges():
     assert d(x).shape == (2, 1, 8, 8)
 
 
+@pytest.mark.parametrize("downsampling", [0, 1, 2])
+def test_downsampling_sets_the_inner_size_and_keeps_the_frame_size(downsampling):
+    g = ResnetGenerator(4, 4, 4, 1, downsampling=downsampling)
+    x = torch.rand(2, 4, 84, 84)
+    inner = g.down(x)
+    assert inner.shape == (2, 4 * 2 ** downsampling, 84 // 2 ** downsampling, 84 // 2 ** downsampling)
+    assert g(x).shape == x.shape
+    assert g.arch["downsampling"] == downsampling
+    # a residual block costs the same at every depth: channels double as each side halves
+    side = 84 // 2 ** downsampling
+    assert g.blocks[0].body[1].weight.numel() * side * side == 9 * 4 * 4 * 84 * 84
+
+
 def test_action_changes_the_output_of_an_action_generator():
     torch.manual_seed(0)
     f = ResnetGenerator(4, 1, 4, 3, norm="batch", n_actions=6, action_block=1).eval()

@@ -156,11 +156,15 @@ class CorrespondenceConfig:
         "(both); vector states: linear (one affine map), mlp (two hidden layers)")
     filters: int = field("ResNet generator filters (the paper: 64)", ge=1)
     blocks: int = field("ResNet generator residual blocks (the paper: 9)", ge=1)
+    downsampling: int = field("ResNet generator stride-2 layers before its blocks (CycleGAN and the "
+                              "paper: 2, 84 -> 21 pixels; 0 keeps the 84x84 frame)", ge=0, le=2)
     disc_filters: int = field("PatchGAN filters of the first layer (the paper: 64)", ge=1)
     disc_layers: int = field("PatchGAN strided layers (the paper: 3)", ge=1)
     hidden: int = field("hidden units of the MLP generator (vector states)", ge=1)
     disc_hidden: int = field("hidden units of the MLP discriminator (vector states)", ge=1)
     gan_mode: Literal["lsgan", "log"] = field("lsgan as the authors' code, log as the paper")
+    cycle_change_weight: float = field("extra weight of L_cyc at the pixels that move within a frame "
+                                       "stack (0: the paper's unweighted L_cyc)", ge=0.0)
     steps: int = field("generator updates (one discriminator update each)", ge=1)
     batch_size: int = field("transitions per memory per update", ge=1)
     lr: float = field("Adam learning rate of the networks", gt=0.0)

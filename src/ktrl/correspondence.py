@@ -41,9 +41,10 @@ TERMS = ("gan", "cyc", "q", "m")
 
 
 def build_generator(kind: str, filters: int, blocks: int, dim: int | None = None,
-                    hidden: int | None = None) -> nn.Module:
+                    hidden: int | None = None, downsampling: int = 2) -> nn.Module:
     """A generator of the given kind; nothing in it is set from the target transform. Frame
-    generators use `filters` and `blocks`, vector generators (linear, mlp) `dim` and `hidden`."""
+    generators use `filters`, `blocks` and `downsampling`, vector generators (linear, mlp) `dim`
+    and `hidden`."""
     if kind in ("linear", "mlp"):
         if dim is None or hidden is None:
             raise ValueError(f"generator {kind!r} needs dim and hidden")
@@ -53,14 +54,16 @@ def build_generator(kind: str, filters: int, blocks: int, dim: int | None = None
     if kind == "rotation":
         g: nn.Module = RotationGenerator()
     elif kind == "resnet":
-        g = ResnetGenerator(4, 4, filters, blocks)
+        g = ResnetGenerator(4, 4, filters, blocks, downsampling=downsampling)
         init_weights(g)
     elif kind == "resnet_rotation":
-        g = ResnetRotationGenerator(4, filters, blocks)
+        g = ResnetRotationGenerator(4, filters, blocks, downsampling=downsampling)
         init_weights(g.resnet)
     else:
         raise ValueError(f"unknown generator {kind!r}")
     g.arch = {"kind": kind, "filters": filters, "blocks": blocks}
+    if kind != "rotation":
+        g.arch["downsampling"] = downsampling
     return g
 
 
@@ -142,7 +145,8 @@ def sample_batch(mem_s: Transitions, mem_t: Transitions, size: int, rng: np.rand
 
 
 def generator_terms(models: Models, batch: Batch, q_net: nn.Module, env_model: nn.Module,
-                    gan_mode: str) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+                    gan_mode: str, cycle_change_weight: float = 0.0
+                    ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
     """The four loss terms of the generators, and the images the discriminators need."""
     real_s, real_t = batch["real_s"], batch["real_t"]
     fake_s = models.g_t(real_t)  # target states seen in the source task
@@ -150,7 +154,7 @@ def generator_terms(models: Models, batch: Batch, q_net: nn.Module, env_model: n
     rec_s, rec_t = models.g_t(fake_t), models.g_s(fake_s)
     terms = {
         "gan": gan_loss(models.d_s(fake_s), True, gan_mode) + gan_loss(models.d_t(fake_t), True, gan_mode),
-        "cyc": cycle_loss(real_s, rec_s, real_t, rec_t),
+        "cyc": cycle_loss(real_s, rec_s, real_t, rec_t, cycle_change_weight),
         "q": q_loss(q_net, real_s, rec_s),
         "m": model_loss(env_model, fake_s, batch["action_t"], models.g_t(batch["next_t"])),
     }
@@ -170,7 +174,8 @@ def update(models: Models, opts: tuple[torch.optim.Optimizer, ...], pools: tuple
     for d in models.discriminators():
         d.requires_grad_(False)
     with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
-        terms, fakes = generator_terms(models, batch, q_net, env_model, cfg.gan_mode)
+        terms, fakes = generator_terms(models, batch, q_net, env_model, cfg.gan_mode,
+                                       cfg.cycle_change_weight)
         total = weighted_sum({k: v.float() for k, v in terms.items()}, weights)
     opt_g.zero_grad(set_to_none=True)
     total.backward()
@@ -213,7 +218,7 @@ def evaluate_transfer(q_net: nn.Module, g_t: nn.Module, params: Params, games: i
 
 def search_angle(models: Models, batch: Batch, q_net: nn.Module, env_model: nn.Module,
                  weights: dict[str, float], candidates: int, rng: np.random.Generator,
-                 gan_mode: str) -> list[float]:
+                 gan_mode: str, cycle_change_weight: float = 0.0) -> list[float]:
     """Start the rotation layers where the RL terms are lowest, found from the data.
 
     The losses are not convex in the angle (L_M on Pong has local minima at 0 and at the wrong
@@ -237,7 +242,7 @@ def search_angle(models: Models, batch: Batch, q_net: nn.Module, env_model: nn.M
         with torch.no_grad():
             for a in angles:
                 rot.angle.data.fill_(a)
-                terms, _ = generator_terms(models, batch, q_net, env_model, gan_mode)
+                terms, _ = generator_terms(models, batch, q_net, env_model, gan_mode, cycle_change_weight)
                 losses.append(float(sum(w * terms[k] for k, w in rl.items())))
         rot.angle.data.fill_(angles[int(np.argmin(losses))])
         first = first or losses
@@ -303,7 +308,7 @@ def learn_correspondence(params: Params, q_net: nn.Module, env_model: nn.Module,
     else:
         search = sample_batch(mem_s, mem_t, cfg.search_batch, rng, device)
         state["search"] = search_angle(models, search, q_net, env_model, weights, cfg.angle_candidates,
-                                       rng, cfg.gan_mode)
+                                       rng, cfg.gan_mode, cfg.cycle_change_weight)
     if progress:
         log.start_bar()
     last_save = log.seconds

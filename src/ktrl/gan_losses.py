@@ -27,10 +27,28 @@ def gan_loss(logits: torch.Tensor, real: bool, mode: GanMode) -> torch.Tensor:
     return F.binary_cross_entropy_with_logits(logits, target)
 
 
+def motion_weights(x: torch.Tensor, change_weight: float, threshold: float = 0.02) -> torch.Tensor:
+    """1 + change_weight at the pixels whose value changes within the frame stack (by more than
+    `threshold` between its brightest and darkest frame), 1 elsewhere; (B,C,H,W) -> (B,1,H,W).
+
+    In Pong these are the ball's trail and the moving paddles: a few dozen of 7,056 pixels.
+    """
+    moving = (x.amax(1, keepdim=True) - x.amin(1, keepdim=True)) > threshold
+    return 1.0 + change_weight * moving.to(x.dtype)
+
+
 def cycle_loss(real_s: torch.Tensor, rec_s: torch.Tensor, real_t: torch.Tensor,
-               rec_t: torch.Tensor) -> torch.Tensor:
-    """L_cyc = E|G_T(G_S(s_S)) - s_S| + E|G_S(G_T(s_T)) - s_T|."""
-    return (rec_s - real_s).abs().mean() + (rec_t - real_t).abs().mean()
+               rec_t: torch.Tensor, change_weight: float = 0.0) -> torch.Tensor:
+    """L_cyc = E|G_T(G_S(s_S)) - s_S| + E|G_S(G_T(s_T)) - s_T|.
+
+    With `change_weight` > 0 each pixel's error is weighted by `motion_weights` of the real
+    state, so that the few pixels that move weigh as much as the static court; 0 is the paper's
+    unweighted term exactly.
+    """
+    if change_weight == 0.0:
+        return (rec_s - real_s).abs().mean() + (rec_t - real_t).abs().mean()
+    return ((motion_weights(real_s, change_weight) * (rec_s - real_s).abs()).mean()
+            + (motion_weights(real_t, change_weight) * (rec_t - real_t).abs()).mean())
 
 
 def q_loss(q_net: Callable[[torch.Tensor], torch.Tensor], real_s: torch.Tensor,

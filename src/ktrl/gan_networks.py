@@ -68,33 +68,39 @@ class ResnetGenerator(nn.Module):
     """c7s1-f, d2f, d4f, R4f x blocks, u2f, uf, c7s1-out, then (if `squash`) a sigmoid to [0, 1].
 
     The paper's setting is filters=64, blocks=9 (about 10.8 GFLOP per 4x84x84 frame stack);
-    3 blocks of 16 filters fit a CPU. With `n_actions` > 0 the residual block `action_block`
-    also receives the one-hot action as constant planes (the paper's environment model F).
+    3 blocks of 16 filters fit a CPU. `downsampling` is the number of stride-2 layers before the
+    residual blocks (and of transposed ones after): CycleGAN's 2 (84 -> 21), or fewer, which keeps
+    a residual block's cost (channels double as each side halves) but not its receptive field.
+    With `n_actions` > 0 the residual block `action_block` also receives the one-hot action as
+    constant planes (the paper's environment model F).
     """
 
     def __init__(self, in_channels: int = 4, out_channels: int = 4, filters: int = 16,
                  blocks: int = 3, norm: str = "instance", n_actions: int = 0, action_block: int = -1,
-                 squash: bool = True):
+                 squash: bool = True, downsampling: int = 2):
         super().__init__()
         self.arch = {"in_channels": in_channels, "out_channels": out_channels, "filters": filters,
                      "blocks": blocks, "norm": norm, "n_actions": n_actions, "action_block": action_block,
-                     "squash": squash}
+                     "squash": squash, "downsampling": downsampling}
         self.squash = squash
         f = filters
         self.n_actions = n_actions
         self.action_block = action_block % blocks if n_actions else -1
-        self.down = nn.Sequential(
-            nn.ReflectionPad2d(3), nn.Conv2d(in_channels, f, 7), _norm(norm, f), nn.ReLU(True),
-            nn.Conv2d(f, 2 * f, 3, stride=2, padding=1), _norm(norm, 2 * f), nn.ReLU(True),
-            nn.Conv2d(2 * f, 4 * f, 3, stride=2, padding=1), _norm(norm, 4 * f), nn.ReLU(True))
+        down: list[nn.Module] = [nn.ReflectionPad2d(3), nn.Conv2d(in_channels, f, 7), _norm(norm, f),
+                                 nn.ReLU(True)]
+        for i in range(downsampling):
+            c = f * 2 ** i
+            down += [nn.Conv2d(c, 2 * c, 3, stride=2, padding=1), _norm(norm, 2 * c), nn.ReLU(True)]
+        self.down = nn.Sequential(*down)
+        inner = f * 2 ** downsampling
         self.blocks = nn.ModuleList(
-            _ResBlock(4 * f, norm, n_actions if i == self.action_block else 0) for i in range(blocks))
-        self.up = nn.Sequential(
-            nn.ConvTranspose2d(4 * f, 2 * f, 3, stride=2, padding=1, output_padding=1),
-            _norm(norm, 2 * f), nn.ReLU(True),
-            nn.ConvTranspose2d(2 * f, f, 3, stride=2, padding=1, output_padding=1),
-            _norm(norm, f), nn.ReLU(True),
-            nn.ReflectionPad2d(3), nn.Conv2d(f, out_channels, 7))
+            _ResBlock(inner, norm, n_actions if i == self.action_block else 0) for i in range(blocks))
+        up: list[nn.Module] = []
+        for i in reversed(range(downsampling)):
+            c = f * 2 ** i
+            up += [nn.ConvTranspose2d(2 * c, c, 3, stride=2, padding=1, output_padding=1),
+                   _norm(norm, c), nn.ReLU(True)]
+        self.up = nn.Sequential(*up, nn.ReflectionPad2d(3), nn.Conv2d(f, out_channels, 7))
 
     def forward(self, x: torch.Tensor, action: torch.Tensor | None = None) -> torch.Tensor:
         h = self.down(x)
@@ -115,9 +121,10 @@ class ResnetGenerator(nn.Module):
 class ResnetRotationGenerator(nn.Module):
     """A ResNet generator followed by the rotation layer."""
 
-    def __init__(self, channels: int = 4, filters: int = 16, blocks: int = 3, norm: str = "instance"):
+    def __init__(self, channels: int = 4, filters: int = 16, blocks: int = 3, norm: str = "instance",
+                 downsampling: int = 2):
         super().__init__()
-        self.resnet = ResnetGenerator(channels, channels, filters, blocks, norm)
+        self.resnet = ResnetGenerator(channels, channels, filters, blocks, norm, downsampling=downsampling)
         self.rotation = RotationGenerator()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
