@@ -67,3 +67,29 @@ def test_report_renders_figures_and_the_readme_table(tmp_path, monkeypatch):
     assert "about +19 within about 8k steps" in table  # the paper's figure beside Experiment 1
     assert "not reached" in table and "lower bound" in table
     assert os.path.isfile(m / "results.md")
+
+
+def test_fine_tuning_metrics_count_only_when_made_from_the_commits_own_g_t(tmp_path):
+    import subprocess
+
+    def lock(made, used):
+        return ("schema: '2.0'\nstages:\n  learn_correspondence:\n    outs:\n"
+                f"    - path: models/g_target.pt\n      md5: {made}\n"
+                "  finetune_transfer:\n    deps:\n"
+                f"    - path: models/g_target.pt\n      md5: {used}\n")
+
+    def commit(text):
+        _write(tmp_path / "dvc.lock", text)
+        git = ["git", "-C", str(tmp_path), "-c", "user.name=t", "-c", "user.email=t@t"]
+        subprocess.run(git + ["add", "dvc.lock"], check=True)
+        subprocess.run(git + ["commit", "-qm", "x"], check=True)
+        return subprocess.run(git + ["rev-parse", "HEAD"], check=True, capture_output=True,
+                              text=True).stdout.strip()
+
+    subprocess.run(["git", "init", "-q", str(tmp_path)], check=True)
+    own = commit(lock("aaa", "aaa"))
+    stale = commit(lock("bbb", "aaa"))  # G_T learned again, fine-tuning not rerun
+    no_finetune = commit("schema: '2.0'\nstages: {}\n")
+    assert report.finetune_is_its_own(tmp_path, own)
+    assert not report.finetune_is_its_own(tmp_path, stale)
+    assert not report.finetune_is_its_own(tmp_path, no_finetune)

@@ -141,6 +141,9 @@ def main() -> None:
     for generator in ("rotation", "resnet", "resnet_rotation"):
         rate = correspondence_steps_per_second(params, generator, args.seconds / 2)
         print(f"  {generator:16s}: {rate:8.2f} updates/s")
+    full = dataclasses.replace(params, correspondence=dataclasses.replace(c, downsampling=0))
+    rate = correspondence_steps_per_second(full, "resnet", args.seconds / 2)
+    print(f"  resnet, 84x84 inside (downsampling 0): {rate:8.2f} updates/s")
     vec = preset_params("cartpole", args.params)
     v, vc = vec.source, vec.correspondence
     print(f"vector states ({vec.env.game}, preset cartpole, MLP {v.mlp_hidden}x2):")

@@ -20,6 +20,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from ktrl.errors import KtError
 from ktrl.io import atomic_path, write_json
 
@@ -32,6 +34,7 @@ PARAM_KEYS = ("env.game", "lambda_cyc", "lambda_q", "lambda_m", "target.transfor
               "correspondence.generator", "correspondence.steps")
 METRIC_FILES = ("metrics/correspondence.json", "metrics/evaluate.json", "metrics/finetune.json")
 STRIPS = "metrics/figures/correspondence_strips"
+G_TARGET = "models/g_target.pt"
 ARMS = (("transfer", "Q_S∘C, C fixed (transfer)", "tab:green"),
         ("naive", "Q_S without C (naive fine-tune)", "tab:orange"), ("scratch", "from scratch", "tab:gray"))
 
@@ -71,24 +74,50 @@ def _git_csv(root: Path, rev: str, path: str) -> list[dict[str, str]]:
     return list(csv.DictReader(text.splitlines())) if text else []
 
 
+def _params_of(data: dict[str, Any]) -> dict[str, Any]:
+    return _flat((data.get("params") or {}).get("params.yaml", {}).get("data", {}))
+
+
+def finetune_is_its_own(root: Path, rev: str) -> bool:
+    """Whether the fine-tuning metrics at `rev` were made from that commit's G_T. An experiment
+    run up to `evaluate` carries its baseline's fine-tuning metrics, which belong to another G_T;
+    dvc.lock tells them apart."""
+    text = subprocess.run(["git", "show", f"{rev}:dvc.lock"], cwd=root, capture_output=True,
+                          text=True).stdout
+    stages = (yaml.safe_load(text) or {}).get("stages", {}) if text else {}
+
+    def md5(entries: list[dict[str, Any]]) -> str | None:
+        return next((e.get("md5") for e in entries if e.get("path") == G_TARGET), None)
+
+    made = md5(stages.get("learn_correspondence", {}).get("outs", []))
+    used = md5(stages.get("finetune_transfer", {}).get("deps", []))
+    return made is not None and made == used
+
+
 def collect_experiments(root: Path = Path("."), rev: str | None = None) -> list[str]:
     """Write metrics/experiments/<name>.json for every named experiment of the current commit
-    (or of `rev`, for experiments based on an earlier commit)."""
+    (or of `rev`, for experiments based on an earlier commit): the params of PARAM_KEYS and every
+    other one that the experiment changed from its baseline, and its metrics."""
     cmd = ["dvc", "exp", "show", "--json"] + (["--rev", rev] if rev else [])
     proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True)
     if proc.returncode != 0:
         raise KtError(f"dvc exp show failed: {proc.stderr.strip().splitlines()[-1] if proc.stderr else ''}")
     names = []
     for row in json.loads(proc.stdout):
+        baseline = _params_of(row.get("data") or {})
         for exp in row.get("experiments") or []:
             for rev in exp.get("revs", []):
                 name, data = rev.get("name"), rev.get("data") or {}
                 if not name:
                     continue
-                params = _flat((data.get("params") or {}).get("params.yaml", {}).get("data", {}))
+                params = _params_of(data)
+                changed = {k: v for k, v in params.items() if k not in PARAM_KEYS and baseline.get(k) != v}
                 metrics = {f: (data.get("metrics") or {}).get(f, {}).get("data") for f in METRIC_FILES}
+                if not finetune_is_its_own(root, rev["rev"]):
+                    metrics["metrics/finetune.json"] = None
                 write_json(root / EXPERIMENTS / f"{name}.json", {
-                    "name": name, "rev": rev["rev"], "params": {k: params.get(k) for k in PARAM_KEYS},
+                    "name": name, "rev": rev["rev"],
+                    "params": {**{k: params.get(k) for k in PARAM_KEYS}, **changed},
                     "correspondence": metrics["metrics/correspondence.json"],
                     "evaluate": metrics["metrics/evaluate.json"],
                     "finetune": metrics["metrics/finetune.json"],
