@@ -1,0 +1,93 @@
+"""Diagnostic, not part of the method: can a frame generator carry what Q_S needs, when it is told
+the answer?
+
+It trains a generator of `correspondence` (kind, filters, blocks, downsampling) on the identity map
+alone: (motion-weighted) L1 between G(s) and s on the states of a target memory whose transform is
+the identity, then lets argmax_a Q_S(G(s), a) play the target task. A score near the source's means
+the network is able to draw the ball where Q_S needs it, so a failed Experiment 1 is the
+objective's, not the network's.
+
+    python -m ktrl.identity_fit --params P --memory M --updates 1200 --evals 3
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ktrl.cli import run_stage, stage_parser
+from ktrl.config import Params, load_params
+from ktrl.correspondence import build_generator, evaluate_transfer
+from ktrl.errors import KtError
+from ktrl.gan_losses import cycle_loss
+from ktrl.memory import read_memory
+from ktrl.modelio import load_qnetwork
+from ktrl.networks import to_unit
+from ktrl.play import Transitions
+from ktrl.state_format import FRAMES, state_format
+
+
+@dataclass(frozen=True)
+class FitPoint:
+    update: int
+    l1: float
+    mean_reward: float
+    seconds: float
+
+
+def identity_fit(params: Params, q_net: torch.nn.Module, mem: Transitions, updates: int, evals: int,
+                 games: int, lr: float = 0.001) -> list[FitPoint]:
+    """Fit G(s) = s for `updates` steps; play `games` games at `evals` evenly spaced points."""
+    if state_format(params.env) is not FRAMES:
+        raise KtError(f"env.game: identity_fit is for frame tasks, not {params.env.game!r}")
+    if params.target.transform != "identity":
+        raise KtError(f"target.transform: identity_fit needs identity, not {params.target.transform!r}")
+    cfg = params.correspondence
+    torch.manual_seed(params.seed)
+    rng = np.random.default_rng(params.seed)
+    g = build_generator(cfg.generator, cfg.filters, cfg.blocks, downsampling=cfg.downsampling)
+    opt = torch.optim.Adam(g.parameters(), lr, betas=(cfg.beta1, cfg.beta2))
+    every = max(1, updates // max(1, evals))
+    points, start = [], time.perf_counter()
+    for step in range(1, updates + 1):
+        x = to_unit(torch.from_numpy(mem.obs[rng.integers(0, len(mem.action), cfg.batch_size)]))
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+            y = g(x).float()
+        loss = cycle_loss(x, y, x, y, cfg.cycle_change_weight) / 2  # one direction of L_cyc
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        if step % every == 0 or step == updates:
+            scores = evaluate_transfer(q_net, g, params, games, min(games, cfg.eval_envs), params.seed + 1,
+                                       torch.device("cpu"))
+            points.append(FitPoint(step, float(loss.detach()), float(np.mean(scores)),
+                                   time.perf_counter() - start))
+            if step == updates:
+                break
+    return points
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = stage_parser(__doc__)
+    parser.add_argument("--q-source", default="models/q_source.pt")
+    parser.add_argument("--memory", required=True, help="a target memory collected with transform identity")
+    parser.add_argument("--updates", type=int, default=1200)
+    parser.add_argument("--evals", type=int, default=3)
+    parser.add_argument("--games", type=int, default=4)
+    args = parser.parse_args(argv)
+    params = load_params(args.params)
+    q_net, _ = load_qnetwork(args.q_source, "cpu")
+    mem, _ = read_memory(args.memory, expect={"role": "target", "transform": "identity"})
+    c = params.correspondence
+    print(f"{c.generator} {c.filters}x{c.blocks}, downsampling {c.downsampling}, "
+          f"cycle_change_weight {c.cycle_change_weight}, batch {c.batch_size}")
+    for p in identity_fit(params, q_net, mem, args.updates, args.evals, args.games):
+        print(f"update {p.update:6d}  l1 {p.l1:.4f}  mean reward over {args.games} games "
+              f"{p.mean_reward:6.2f}  ({p.seconds:.0f} s)", flush=True)
+
+
+if __name__ == "__main__":
+    run_stage(main)
