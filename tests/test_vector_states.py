@@ -104,6 +104,11 @@ def test_params_refuse_a_transform_or_generator_of_the_other_format(tmp_path):
     path = tmp_path / "params.yaml"
     path.write_text(yaml.safe_dump(cartpole_params()))
     assert load_params(path).correspondence.generator == "linear"
+    weighted = cartpole_params()
+    weighted["correspondence"]["cycle_change_weight"] = 5.0
+    path.write_text(yaml.safe_dump(weighted))
+    with pytest.raises(ConfigError, match="correspondence.cycle_change_weight: .*vector states"):
+        load_params(path)
 
 
 def test_vector_networks_shapes_and_gradient_through_frozen_q():

@@ -309,7 +309,7 @@ def is_vector_game(game: str) -> bool:
 
 
 def check_state_format(params: Params, where: str = "params.yaml: ") -> Params:
-    """Refuse a transform or generator that does not fit env.game's state format."""
+    """Refuse a transform, generator or frame-only key that does not fit env.game's state format."""
     vectors = is_vector_game(params.env.game)
     kind = "vector states" if vectors else "frames"
     transforms = VECTOR_TRANSFORMS if vectors else TRANSFORMS
@@ -321,6 +321,9 @@ def check_state_format(params: Params, where: str = "params.yaml: ") -> Params:
         raise ConfigError(f"{where}correspondence.generator: {params.correspondence.generator!r} does "
                           f"not apply to {kind} of env.game {params.env.game!r} "
                           f"(use {', '.join(generators)})")
+    if vectors and params.correspondence.cycle_change_weight > 0.0:
+        raise ConfigError(f"{where}correspondence.cycle_change_weight: weights the pixels that move "
+                          "within a frame stack; vector states have none (use 0)")
     if vectors and params.source.algo != "pqn":
         raise ConfigError(f"{where}source.algo: {params.source.algo!r} replays frame stacks; "
                           "vector states learn with pqn")
