@@ -22,7 +22,7 @@ from ktrl.cli import run_stage, stage_parser
 from ktrl.config import Params, load_params
 from ktrl.correspondence import build_generator, evaluate_transfer
 from ktrl.errors import KtError
-from ktrl.gan_losses import cycle_loss
+from ktrl.gan_losses import motion_weights
 from ktrl.memory import read_memory
 from ktrl.modelio import load_qnetwork
 from ktrl.networks import to_unit
@@ -56,7 +56,7 @@ def identity_fit(params: Params, q_net: torch.nn.Module, mem: Transitions, updat
         x = to_unit(torch.from_numpy(mem.obs[rng.integers(0, len(mem.action), cfg.batch_size)]))
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
             y = g(x).float()
-        loss = cycle_loss(x, y, x, y, cfg.cycle_change_weight) / 2  # one direction of L_cyc
+        loss = (motion_weights(x, cfg.cycle_change_weight) * (y - x).abs()).mean()
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -65,8 +65,6 @@ def identity_fit(params: Params, q_net: torch.nn.Module, mem: Transitions, updat
                                        torch.device("cpu"))
             points.append(FitPoint(step, float(loss.detach()), float(np.mean(scores)),
                                    time.perf_counter() - start))
-            if step == updates:
-                break
     return points
 
 
