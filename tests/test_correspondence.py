@@ -7,6 +7,7 @@ from conftest import tiny_params
 
 from ktrl.config import Params, parse
 from ktrl.correspondence import (
+    LossSettings,
     build_generator,
     load_generator,
     make_models,
@@ -19,6 +20,7 @@ from ktrl.env_model import EnvModel
 from ktrl.image_pool import ImagePool
 from ktrl.networks import QNetwork
 from ktrl.play import Transitions
+from ktrl.q_views import PreciseQ
 
 
 def _setup(generator: str, lambdas: dict[str, float]):
@@ -30,7 +32,7 @@ def _setup(generator: str, lambdas: dict[str, float]):
     obs = rng.integers(0, 256, (n, 4, 84, 84), dtype=np.uint8)
     mem = Transitions(obs, rng.integers(0, 6, n), np.zeros(n, np.float32), np.roll(obs, 1, 0),
                       np.zeros(n, bool), np.zeros(n, bool))
-    q_net = QNetwork(6, 0.25, True).eval().requires_grad_(False)
+    q_net = PreciseQ(QNetwork(6, 0.25, True).eval().requires_grad_(False))
     f = EnvModel(6, 4, 2)
     f.reset_parameters()
     torch.nn.init.normal_(f.net.up[-1].weight, 0, 0.02)  # not the copy baseline: a real gradient
@@ -39,7 +41,7 @@ def _setup(generator: str, lambdas: dict[str, float]):
     opts = make_optimizers(models, cfg)
     pools = (ImagePool(0, rng), ImagePool(0, rng))
     batch = sample_batch(mem, mem, 4, rng, torch.device("cpu"))
-    weights = {"gan": 1.0, **lambdas}
+    weights = LossSettings({"gan": 1.0, "f": 0.0, **lambdas})
     return models, opts, pools, batch, q_net, f, weights, cfg
 
 
@@ -52,7 +54,7 @@ def test_frozen_networks_stay_frozen_while_generators_learn_through_them(generat
     models, opts, pools, batch, q_net, f, weights, cfg = _setup(generator, {"cyc": 1.0, "q": 1.0, "m": 1.0})
     q_before, f_before, g_before = _state(q_net), _state(f), _state(models.g_t)
     out = update(models, opts, pools, batch, q_net, f, weights, cfg)
-    assert set(out) == {"gan", "cyc", "q", "m", "total", "d"}
+    assert set(out) == {"gan", "cyc", "q", "m", "f", "total", "d"}
     for before, module in ((q_before, q_net), (f_before, f)):
         for k, v in module.state_dict().items():
             torch.testing.assert_close(v, before[k])
@@ -66,23 +68,23 @@ def _grad_from(term: str, generator: str) -> float:
     from ktrl.correspondence import generator_terms
     from ktrl.gan_losses import weighted_sum
 
-    terms, _ = generator_terms(models, batch, q_net, f, cfg.gan_mode)
-    w = {"gan": 0.0, "cyc": 0.0, "q": 0.0, "m": 0.0, term: 1.0}
+    terms, _ = generator_terms(models, batch, q_net, f, weights)
+    w = {"gan": 0.0, "cyc": 0.0, "q": 0.0, "m": 0.0, "f": 0.0, term: 1.0}
     total = weighted_sum(terms, w)
     models.g_t.zero_grad()
     total.backward()
     return sum(float(p.grad.abs().sum()) for p in models.g_t.parameters() if p.grad is not None)
 
 
-@pytest.mark.parametrize("term", ["cyc", "q", "m"])
+@pytest.mark.parametrize("term", ["cyc", "q", "m", "f"])
 def test_each_term_reaches_g_t_and_a_zero_weight_removes_it(term):
     assert _grad_from(term, "resnet") > 0.0
     models, opts, pools, batch, q_net, f, weights, cfg = _setup("resnet", {"cyc": 0.0, "q": 0.0, "m": 0.0})
     from ktrl.correspondence import generator_terms
     from ktrl.gan_losses import weighted_sum
 
-    terms, _ = generator_terms(models, batch, q_net, f, cfg.gan_mode)
-    total = weighted_sum(terms, {"gan": 0.0, "cyc": 0.0, "q": 0.0, "m": 0.0})
+    terms, _ = generator_terms(models, batch, q_net, f, weights)
+    total = weighted_sum(terms, {"gan": 0.0, "cyc": 0.0, "q": 0.0, "m": 0.0, "f": 0.0})
     models.g_t.zero_grad()
     total.backward()
     assert all(p.grad is None or float(p.grad.abs().sum()) == 0.0 for p in models.g_t.parameters())
@@ -98,13 +100,12 @@ def test_angle_search_finds_the_inverse_of_an_unknown_quarter_turn():
     torch.manual_seed(1)
     template = torch.nn.functional.avg_pool2d(torch.rand(1, 4, 84, 84), 9, 1, 4)
     turned = torch.from_numpy(apply_transform(template.numpy(), "rot90"))
-    batch["real_t"] = turned.expand(4, -1, -1, -1)
-    batch["next_t"] = turned.expand(4, -1, -1, -1)
+    batch = batch._replace(real_t=turned.expand(4, -1, -1, -1), next_t=turned.expand(4, -1, -1, -1))
 
     def fixed_model(x, a):
         return template.expand(x.shape[0], -1, -1, -1)
 
-    losses = search_angle(models, batch, q_net, fixed_model, weights, 24, np.random.default_rng(0), "lsgan")
+    losses = search_angle(models, batch, q_net, fixed_model, weights, 24, np.random.default_rng(0))
     assert len(losses) == 24
     found = rotation_of(models.g_t).degrees
     undo = rotation_of(models.g_t).__class__()

@@ -1,6 +1,15 @@
 import torch
 
-from ktrl.gan_losses import cycle_loss, gan_loss, model_loss, motion_weights, q_loss, weighted_sum
+from ktrl.gan_losses import (
+    cycle_loss,
+    feature_loss,
+    gan_loss,
+    model_loss,
+    motion_weights,
+    q_loss,
+    quantize,
+    weighted_sum,
+)
 
 
 def test_gan_loss_by_hand():
@@ -55,3 +64,72 @@ def test_change_weighted_cycle_loss_by_hand():
     torch.testing.assert_close(cycle_loss(real, rec, real, rec, change_weight=3.0), expected)
     torch.testing.assert_close(cycle_loss(real, rec, real, rec, change_weight=0.0),
                                torch.tensor(2 * 1.25 / 4))
+
+
+def _linear_q(weights):
+    """Q(x) = x @ weights: (B,D) -> (B,A)."""
+    w = torch.tensor(weights)
+    return lambda x: x @ w
+
+
+def test_advantage_q_loss_by_hand_ignores_the_state_value():
+    q = _linear_q([[1.0, 0.0], [0.0, 1.0]])  # Q(x) = x
+    real, rec = torch.tensor([[1.0, 3.0]]), torch.tensor([[11.0, 13.0]])  # same advantages, value +10
+    assert float(q_loss(q, real, rec, "advantage")) == 0.0
+    assert float(q_loss(q, real, rec, "value")) == 10.0
+    rec = torch.tensor([[2.0, 2.0]])  # advantages (0, 0) against (-1, 1): mean |diff| 1
+    torch.testing.assert_close(q_loss(q, real, rec, "advantage"), torch.tensor(1.0))
+
+
+def test_policy_q_loss_is_the_kl_of_the_softmax_policies():
+    q = _linear_q([[1.0, 0.0], [0.0, 1.0]])
+    real, rec = torch.tensor([[0.0, 0.02]]), torch.tensor([[0.01, 0.0]])
+    p = torch.softmax(real / 0.01, 1)[0]
+    r = torch.softmax(rec / 0.01, 1)[0]
+    expected = float((p * (p.log() - r.log())).sum())
+    assert abs(float(q_loss(q, real, rec, "policy", 0.01)) - expected) < 1e-6
+    assert float(q_loss(q, real, real, "policy", 0.01)) == 0.0
+
+
+def test_feature_loss_by_hand():
+    def phi(x):
+        return x * 2.0
+
+    real, rec = torch.tensor([[0.0, 1.0]]), torch.tensor([[0.5, 1.0]])
+    torch.testing.assert_close(feature_loss(phi, real, rec), torch.tensor(0.5))
+
+
+def test_quantize_rounds_to_grey_levels_and_passes_the_gradient_straight_through():
+    x = torch.tensor([0.0, 0.3, 100.4 / 255.0, 1.0, 1.2], requires_grad=True)
+    y = quantize(x)
+    torch.testing.assert_close(y, torch.tensor([0.0, 76.0 / 255.0, 100.0 / 255.0, 1.0, 1.0]))
+    y.sum().backward()
+    torch.testing.assert_close(x.grad, torch.ones(5))
+    noisy = quantize(torch.full((1000,), 0.5), noise=0.02, generator=torch.Generator().manual_seed(0))
+    levels = noisy * 255.0
+    torch.testing.assert_close(levels, levels.round())
+    assert len(torch.unique(noisy)) > 5
+
+
+def test_l_q_keeps_a_gradient_for_a_q_difference_of_1e_4_under_bf16_autocast():
+    """Q near 1 resolves only to 0.0078 in bf16: an error of 1e-4 must still reach the input."""
+    from ktrl.networks import QNetwork
+    from ktrl.q_views import PreciseQ
+
+    net = QNetwork(6, 0.25).eval().requires_grad_(False)
+    net.features = torch.nn.Sequential(torch.nn.Flatten())  # the head's input is the state itself
+    with torch.no_grad():
+        net.head.weight.zero_()
+        net.head.weight[:, 0] = 0.01
+        net.head.bias.fill_(1.0)
+    real = torch.zeros(2, 128)
+    rec = real.clone()
+    rec[:, 0] = 0.01  # Q(rec) - Q(real) = 1e-4 for every action
+    for fp32_head, expect_gradient in ((True, True), (False, False)):
+        x = rec.clone().requires_grad_(True)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            loss = q_loss(PreciseQ(net, fp32_head=fp32_head), real, x)
+        loss.backward()
+        assert (float(x.grad.abs().sum()) > 0.0) == expect_gradient
+        if fp32_head:
+            assert abs(float(loss.detach()) - 1e-4) < 1e-6

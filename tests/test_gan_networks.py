@@ -5,7 +5,15 @@ import pytest
 import torch
 
 from ktrl.envs import apply_transform
-from ktrl.gan_networks import PatchDiscriminator, ResnetGenerator, ResnetRotationGenerator, RotationGenerator
+from ktrl.gan_networks import (
+    FramewiseGenerator,
+    PatchDiscriminator,
+    ResnetGenerator,
+    ResnetRotationGenerator,
+    RotationGenerator,
+    set_fp32_output,
+    to_signed,
+)
 
 
 def test_shapes_and_value_ranges():
@@ -94,3 +102,54 @@ def test_rotation_in_eval_mode_is_the_exact_quarter_turn_when_near_it():
         torch.testing.assert_close(g(x)[inner], want[inner], rtol=0, atol=0)
     g = RotationGenerator(-89.8).train()
     assert not torch.equal(g(x)[:, :, 1:-1, 1:-1], want[:, :, 1:-1, 1:-1])
+
+
+def test_an_exact_copy_reaches_the_discriminator_bit_identical_to_the_real_state_under_bf16():
+    frames = np.random.default_rng(0).integers(0, 256, (2, 4, 84, 84), dtype=np.uint8)
+    x = torch.from_numpy(frames).float() / 255
+    copy = RotationGenerator().eval()  # angle 0, nearest sampling: an exact copy
+    d = PatchDiscriminator(4, 8, 3)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        fake = copy(x)
+        assert torch.equal(to_signed(fake), to_signed(x))
+        assert torch.equal(d(fake), d(x))
+        # a bf16 input takes the same fp32 step to [-1, 1] as an fp32 one
+        assert to_signed(x.bfloat16()).dtype == torch.float32
+
+
+def test_a_correspondence_resnet_gives_fp32_values_under_bf16_autocast():
+    """A bf16 sigmoid can give 0.341797 but never a real background pixel's 87/255 = 0.341176."""
+    x = torch.rand(2, 4, 84, 84)
+    for g in (ResnetGenerator(4, 4, 4, 1, out_fp32=True), FramewiseGenerator(4, 1)):
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            y = g(x)
+        assert y.dtype == torch.float32
+        assert not torch.equal(y, y.bfloat16().float())  # values off the bf16 grid exist
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        assert ResnetGenerator(4, 4, 4, 1)(x).dtype == torch.bfloat16  # F_S's default path, unchanged
+
+
+def test_set_fp32_output_changes_no_weight_and_only_the_last_layer_s_rounding():
+    from ktrl.env_model import EnvModel
+
+    torch.manual_seed(0)
+    f = EnvModel(6, 4, 2).eval()
+    before = {k: v.clone() for k, v in f.state_dict().items()}
+    x, a = torch.rand(2, 4, 84, 84), torch.tensor([0, 3])
+    plain = f(x, a)
+    set_fp32_output(f)
+    assert all(torch.equal(v, before[k]) for k, v in f.state_dict().items())
+    torch.testing.assert_close(f(x, a), plain)  # no autocast: the same numbers
+
+
+def test_the_framewise_generator_never_mixes_the_frames_of_a_stack():
+    torch.manual_seed(0)
+    g = FramewiseGenerator(4, 1).eval()
+    x = torch.rand(2, 4, 84, 84)
+    y = g(x)
+    x2 = x.clone()
+    x2[:, 0] = torch.rand(2, 84, 84)
+    y2 = g(x2)
+    assert not torch.allclose(y2[:, 0], y[:, 0])
+    torch.testing.assert_close(y2[:, 1:], y[:, 1:])
+    torch.testing.assert_close(y[:, 2], g.frame(x[:, 2:3])[:, 0])  # one single-frame map for each

@@ -69,11 +69,12 @@ def learning_steps_per_second(params: Params, algo: str, seconds: float, wrap_en
 def correspondence_steps_per_second(params: Params, generator: str, seconds: float) -> float:
     """Updates/s of the correspondence learner (G and D steps, no evaluation) at the params'
     sizes, on random frames: the cost does not depend on what the frames show."""
-    from ktrl.correspondence import make_models, make_optimizers, sample_batch, update
+    from ktrl.correspondence import LossSettings, make_models, make_optimizers, sample_batch, update
     from ktrl.env_model import EnvModel
     from ktrl.image_pool import ImagePool
     from ktrl.networks import QNetwork
     from ktrl.play import Transitions
+    from ktrl.q_views import PreciseQ
     from ktrl.vector_env_model import VectorEnvModel
 
     cfg = dataclasses.replace(params.correspondence, generator=generator)
@@ -90,16 +91,16 @@ def correspondence_steps_per_second(params: Params, generator: str, seconds: flo
         q_net = fmt.q_network(6, (4,), params.source)
         f = VectorEnvModel(6, 4, params.env_model.hidden)
     q_net, f = q_net.eval().requires_grad_(False), f.eval().requires_grad_(False)
+    q_net = PreciseQ(q_net)
     mem = Transitions(obs, rng.integers(0, 6, n), np.zeros(n, np.float32), obs, np.zeros(n, bool),
                       np.zeros(n, bool))
     models = make_models(cfg, device, fmt, obs.shape[1:])
     opts = make_optimizers(models, cfg)
     pools = (ImagePool(cfg.pool_size, rng), ImagePool(cfg.pool_size, rng))
-    weights = {"gan": 1.0, "cyc": params.lambda_cyc, "q": params.lambda_q, "m": params.lambda_m}
+    loss = LossSettings.of(dataclasses.replace(params, correspondence=cfg))
 
     def one() -> None:
-        update(models, opts, pools, sample_batch(mem, mem, cfg.batch_size, rng, device), q_net, f,
-               weights, cfg)
+        update(models, opts, pools, sample_batch(mem, mem, cfg.batch_size, rng, device), q_net, f, loss, cfg)
 
     for _ in range(2):
         one()

@@ -158,6 +158,8 @@ class CorrespondenceConfig:
     blocks: int = field("ResNet generator residual blocks (the paper: 9)", ge=1)
     downsampling: int = field("ResNet generator stride-2 layers before its blocks (CycleGAN and the "
                               "paper: 2, 84 -> 21 pixels; 0 keeps the 84x84 frame)", ge=0, le=2)
+    framewise: bool = field("ResNet generators map each frame of a stack alike with one set of "
+                            "single-frame filters (false: the first layer mixes the frames)")
     disc_filters: int = field("PatchGAN filters of the first layer (the paper: 64)", ge=1)
     disc_layers: int = field("PatchGAN strided layers (the paper: 3)", ge=1)
     hidden: int = field("hidden units of the MLP generator (vector states)", ge=1)
@@ -165,6 +167,17 @@ class CorrespondenceConfig:
     gan_mode: Literal["lsgan", "log"] = field("lsgan as the authors' code, log as the paper")
     cycle_change_weight: float = field("extra weight of L_cyc at the pixels that move within a frame "
                                        "stack (0: the paper's unweighted L_cyc)", ge=0.0)
+    q_loss: Literal["value", "advantage", "policy"] = field(
+        "L_Q on Q values (the paper), on Q minus its mean over actions, or the KL between the softmax "
+        "policies of Q_S at a state and at its reconstruction")
+    q_temperature: float = field("temperature of the softmax policies of q_loss: policy", gt=0.0)
+    feature_weight: float = field("weight of L_F, L1 between Q_S's convolution features of a source "
+                                  "state and of its reconstruction (0: off, the paper)", ge=0.0)
+    cycle_quantize: bool = field("round G_S's and G_T's outputs to uint8 grey levels (straight-through) "
+                                 "before the other generator maps them back in L_cyc, L_Q and L_F")
+    cycle_noise: float = field("std of Gaussian noise added to those outputs before the rounding", ge=0.0)
+    disc_noise: float = field("std of Gaussian instance noise on every discriminator input, real and "
+                              "fake (0: none)", ge=0.0)
     steps: int = field("generator updates (one discriminator update each)", ge=1)
     batch_size: int = field("transitions per memory per update", ge=1)
     lr: float = field("Adam learning rate of the networks", gt=0.0)
@@ -324,6 +337,12 @@ def check_state_format(params: Params, where: str = "params.yaml: ") -> Params:
     if vectors and params.correspondence.cycle_change_weight > 0.0:
         raise ConfigError(f"{where}correspondence.cycle_change_weight: weights the pixels that move "
                           "within a frame stack; vector states have none (use 0)")
+    if vectors and params.correspondence.cycle_quantize:
+        raise ConfigError(f"{where}correspondence.cycle_quantize: rounds to the grey levels of a frame; "
+                          "vector states have none (use false)")
+    if vectors and params.correspondence.framewise:
+        raise ConfigError(f"{where}correspondence.framewise: maps the frames of a stack; vector states "
+                          "have none (use false)")
     if vectors and params.source.algo != "pqn":
         raise ConfigError(f"{where}source.algo: {params.source.algo!r} replays frame stacks; "
                           "vector states learn with pqn")

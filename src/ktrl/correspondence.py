@@ -13,7 +13,7 @@ import math
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -21,12 +21,24 @@ from torch import nn
 
 from ktrl.checkpoint import Checkpointer, saved_on_interrupt
 from ktrl.config import CorrespondenceConfig, Params
-from ktrl.gan_losses import cycle_loss, gan_loss, model_loss, q_loss, weighted_sum
+from ktrl.gan_losses import (
+    GanMode,
+    QLossMode,
+    cycle_loss,
+    feature_loss,
+    gan_loss,
+    model_loss,
+    q_loss,
+    quantize,
+    weighted_sum,
+)
 from ktrl.gan_networks import (
+    FramewiseGenerator,
     ResnetGenerator,
     ResnetRotationGenerator,
     RotationGenerator,
     init_weights,
+    set_fp32_output,
 )
 from ktrl.image_pool import ImagePool
 from ktrl.images import frames_grid
@@ -34,17 +46,18 @@ from ktrl.modelio import load_module, save_module
 from ktrl.networks import to_unit
 from ktrl.play import Transitions, play_games
 from ktrl.progress import LearningLog
+from ktrl.q_views import PreciseQ
 from ktrl.state_format import FRAMES, StateFormat, state_format
 from ktrl.vector_networks import LinearGenerator, MLPGenerator
 
-TERMS = ("gan", "cyc", "q", "m")
+TERMS = ("gan", "cyc", "q", "m", "f")
 
 
 def build_generator(kind: str, filters: int, blocks: int, dim: int | None = None,
-                    hidden: int | None = None, downsampling: int = 2) -> nn.Module:
+                    hidden: int | None = None, downsampling: int = 2, framewise: bool = False) -> nn.Module:
     """A generator of the given kind; nothing in it is set from the target transform. Frame
-    generators use `filters`, `blocks` and `downsampling`, vector generators (linear, mlp) `dim`
-    and `hidden`."""
+    generators use `filters`, `blocks`, `downsampling` and `framewise`, vector generators (linear,
+    mlp) `dim` and `hidden`. A ResNet's last layer runs in fp32 (see `gan_networks`)."""
     if kind in ("linear", "mlp"):
         if dim is None or hidden is None:
             raise ValueError(f"generator {kind!r} needs dim and hidden")
@@ -54,16 +67,18 @@ def build_generator(kind: str, filters: int, blocks: int, dim: int | None = None
     if kind == "rotation":
         g: nn.Module = RotationGenerator()
     elif kind == "resnet":
-        g = ResnetGenerator(4, 4, filters, blocks, downsampling=downsampling)
+        g = (FramewiseGenerator(filters, blocks, downsampling=downsampling, out_fp32=True) if framewise
+             else ResnetGenerator(4, 4, filters, blocks, downsampling=downsampling, out_fp32=True))
         init_weights(g)
     elif kind == "resnet_rotation":
-        g = ResnetRotationGenerator(4, filters, blocks, downsampling=downsampling)
+        g = ResnetRotationGenerator(4, filters, blocks, downsampling=downsampling, framewise=framewise,
+                                    out_fp32=True)
         init_weights(g.resnet)
     else:
         raise ValueError(f"unknown generator {kind!r}")
     g.arch = {"kind": kind, "filters": filters, "blocks": blocks}
     if kind != "rotation":
-        g.arch["downsampling"] = downsampling
+        g.arch.update(downsampling=downsampling, framewise=framewise)
     return g
 
 
@@ -130,8 +145,13 @@ def lr_factor(step: int, steps: int, decay_fraction: float) -> float:
     return max(0.0, 1.0 - (step - decay_start) / max(1.0, steps - decay_start))
 
 
-class Batch(dict):
-    """real_s, real_t, next_t (float32 [0,1]) and action_t, for one update."""
+class Batch(NamedTuple):
+    """One update's states, float32 in [0, 1] (vector states: their own units)."""
+
+    real_s: torch.Tensor  # (B,...) source states from M_S
+    real_t: torch.Tensor  # (B,...) target states s_t from M_T
+    next_t: torch.Tensor  # (B,...) their successors s_t+1
+    action_t: torch.Tensor  # (B,) int, the actions a_t taken between them
 
 
 def sample_batch(mem_s: Transitions, mem_t: Transitions, size: int, rng: np.random.Generator,
@@ -144,48 +164,86 @@ def sample_batch(mem_s: Transitions, mem_t: Transitions, size: int, rng: np.rand
                  action_t=torch.from_numpy(mem_t.action[j]).to(device))
 
 
-def generator_terms(models: Models, batch: Batch, q_net: nn.Module, env_model: nn.Module,
-                    gan_mode: str, cycle_change_weight: float = 0.0
+@dataclass(frozen=True)
+class LossSettings:
+    """Everything the loss terms take besides the networks and the batch."""
+
+    weights: dict[str, float]  # gan (always 1), cyc, q, m (the paper's lambdas), f
+    gan_mode: GanMode = "lsgan"
+    cycle_change_weight: float = 0.0
+    q_loss: QLossMode = "value"
+    q_temperature: float = 1.0
+    cycle_quantize: bool = False
+    cycle_noise: float = 0.0
+    disc_noise: float = 0.0
+
+    @classmethod
+    def of(cls, params: Params) -> LossSettings:
+        c = params.correspondence
+        return cls({"gan": 1.0, "cyc": params.lambda_cyc, "q": params.lambda_q, "m": params.lambda_m,
+                    "f": c.feature_weight}, c.gan_mode, c.cycle_change_weight, c.q_loss, c.q_temperature,
+                   c.cycle_quantize, c.cycle_noise, c.disc_noise)
+
+
+def instance_noise(x: torch.Tensor, std: float, noise: torch.Generator | None) -> torch.Tensor:
+    """A discriminator's input with Gaussian noise of `std` added (real and fake alike)."""
+    if std == 0.0:
+        return x
+    return x.float() + std * torch.randn(x.shape, generator=noise, device=x.device)
+
+
+def generator_terms(models: Models, batch: Batch, q: PreciseQ, env_model: nn.Module,
+                    loss: LossSettings, noise: torch.Generator | None = None
                     ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
-    """The four loss terms of the generators, and the images the discriminators need."""
-    real_s, real_t = batch["real_s"], batch["real_t"]
+    """The loss terms of the generators, and the states the discriminators need."""
+    real_s, real_t = batch.real_s, batch.real_t
     fake_s = models.g_t(real_t)  # target states seen in the source task
     fake_t = models.g_s(real_s)
-    rec_s, rec_t = models.g_t(fake_t), models.g_s(fake_s)
+    if loss.cycle_quantize:
+        back_t, back_s = quantize(fake_t, loss.cycle_noise, noise), quantize(fake_s, loss.cycle_noise, noise)
+    else:
+        back_t, back_s = fake_t, fake_s
+    rec_s, rec_t = models.g_t(back_t), models.g_s(back_s)
+    std = loss.disc_noise
     terms = {
-        "gan": gan_loss(models.d_s(fake_s), True, gan_mode) + gan_loss(models.d_t(fake_t), True, gan_mode),
-        "cyc": cycle_loss(real_s, rec_s, real_t, rec_t, cycle_change_weight),
-        "q": q_loss(q_net, real_s, rec_s),
-        "m": model_loss(env_model, fake_s, batch["action_t"], models.g_t(batch["next_t"])),
+        "gan": (gan_loss(models.d_s(instance_noise(fake_s, std, noise)), True, loss.gan_mode)
+                + gan_loss(models.d_t(instance_noise(fake_t, std, noise)), True, loss.gan_mode)),
+        "cyc": cycle_loss(real_s, rec_s, real_t, rec_t, loss.cycle_change_weight),
+        "q": q_loss(q, real_s, rec_s, loss.q_loss, loss.q_temperature),
+        "m": model_loss(env_model, fake_s, batch.action_t, models.g_t(batch.next_t)),
+        "f": feature_loss(q.features, real_s, rec_s),
     }
     return terms, {"fake_s": fake_s, "fake_t": fake_t}
 
 
-def discriminator_loss(d: nn.Module, real: torch.Tensor, fake: torch.Tensor, gan_mode: str) -> torch.Tensor:
+def discriminator_loss(d: nn.Module, real: torch.Tensor, fake: torch.Tensor, gan_mode: str,
+                       noise_std: float = 0.0, noise: torch.Generator | None = None) -> torch.Tensor:
     """0.5 (L(D(real), real) + L(D(fake), fake)), fakes detached from their generator."""
-    return 0.5 * (gan_loss(d(real), True, gan_mode) + gan_loss(d(fake.detach()), False, gan_mode))
+    return 0.5 * (gan_loss(d(instance_noise(real, noise_std, noise)), True, gan_mode)
+                  + gan_loss(d(instance_noise(fake.detach(), noise_std, noise)), False, gan_mode))
 
 
 def update(models: Models, opts: tuple[torch.optim.Optimizer, ...], pools: tuple[ImagePool, ImagePool],
-           batch: Batch, q_net: nn.Module, env_model: nn.Module, weights: dict[str, float],
-           cfg: CorrespondenceConfig) -> dict[str, float]:
+           batch: Batch, q: PreciseQ, env_model: nn.Module, loss: LossSettings,
+           cfg: CorrespondenceConfig, noise: torch.Generator | None = None) -> dict[str, float]:
     """One generator step then one discriminator step; returns each term as a float."""
     opt_g, opt_d = opts
+    device_type = batch.real_s.device.type
     for d in models.discriminators():
         d.requires_grad_(False)
-    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
-        terms, fakes = generator_terms(models, batch, q_net, env_model, cfg.gan_mode,
-                                       cfg.cycle_change_weight)
-        total = weighted_sum({k: v.float() for k, v in terms.items()}, weights)
+    with torch.autocast(device_type, dtype=torch.bfloat16, enabled=cfg.bf16):
+        terms, fakes = generator_terms(models, batch, q, env_model, loss, noise)
+        total = weighted_sum({k: v.float() for k, v in terms.items()}, loss.weights)
     opt_g.zero_grad(set_to_none=True)
     total.backward()
     opt_g.step()
     for d in models.discriminators():
         d.requires_grad_(True)
-    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+    with torch.autocast(device_type, dtype=torch.bfloat16, enabled=cfg.bf16):
         fake_s, fake_t = pools[0].query(fakes["fake_s"]), pools[1].query(fakes["fake_t"])
-        loss_d = (discriminator_loss(models.d_s, batch["real_s"], fake_s, cfg.gan_mode)
-                  + discriminator_loss(models.d_t, batch["real_t"], fake_t, cfg.gan_mode)).float()
+        std = loss.disc_noise
+        loss_d = (discriminator_loss(models.d_s, batch.real_s, fake_s, loss.gan_mode, std, noise)
+                  + discriminator_loss(models.d_t, batch.real_t, fake_t, loss.gan_mode, std, noise)).float()
     opt_d.zero_grad(set_to_none=True)
     loss_d.backward()
     opt_d.step()
@@ -216,9 +274,8 @@ def evaluate_transfer(q_net: nn.Module, g_t: nn.Module, params: Params, games: i
     return scores
 
 
-def search_angle(models: Models, batch: Batch, q_net: nn.Module, env_model: nn.Module,
-                 weights: dict[str, float], candidates: int, rng: np.random.Generator,
-                 gan_mode: str, cycle_change_weight: float = 0.0) -> list[float]:
+def search_angle(models: Models, batch: Batch, q: PreciseQ, env_model: nn.Module,
+                 loss: LossSettings, candidates: int, rng: np.random.Generator) -> list[float]:
     """Start the rotation layers where the RL terms are lowest, found from the data.
 
     The losses are not convex in the angle (L_M on Pong has local minima at 0 and at the wrong
@@ -228,7 +285,7 @@ def search_angle(models: Models, batch: Batch, q_net: nn.Module, env_model: nn.M
     GAN, whose discriminators are untrained here) are lowest is kept. With all RL weights 0 (the
     GAN baseline) nothing is searched. Returns the weighted loss of each G_T candidate.
     """
-    rl = {k: w for k, w in weights.items() if k != "gan"}
+    rl = {k: w for k, w in loss.weights.items() if k != "gan"}
     if candidates <= 1 or sum(rl.values()) == 0.0:
         return []
     offset = float(rng.uniform(0.0, 360.0 / candidates))
@@ -242,7 +299,7 @@ def search_angle(models: Models, batch: Batch, q_net: nn.Module, env_model: nn.M
         with torch.no_grad():
             for a in angles:
                 rot.angle.data.fill_(a)
-                terms, _ = generator_terms(models, batch, q_net, env_model, gan_mode, cycle_change_weight)
+                terms, _ = generator_terms(models, batch, q, env_model, loss)
                 losses.append(float(sum(w * terms[k] for k, w in rl.items())))
         rot.angle.data.fill_(angles[int(np.argmin(losses))])
         first = first or losses
@@ -281,11 +338,14 @@ def learn_correspondence(params: Params, q_net: nn.Module, env_model: nn.Module,
     pictures against the true target map."""
     cfg = params.correspondence
     fmt = state_format(params.env)
-    weights = {"gan": 1.0, "cyc": params.lambda_cyc, "q": params.lambda_q, "m": params.lambda_m}
+    loss = LossSettings.of(params)
     rng = np.random.default_rng(params.seed)
     torch.manual_seed(params.seed)
+    noise = torch.Generator(device=device).manual_seed(params.seed)
     for frozen in (q_net, env_model):
         frozen.eval().requires_grad_(False)
+    q = PreciseQ(q_net)
+    set_fp32_output(env_model)
     models = make_models(cfg, device, fmt, mem_t.obs.shape[1:])
     fmt.prepare_generators(models.g_s, models.g_t, mem_s, mem_t)
     opts = make_optimizers(models, cfg)
@@ -303,12 +363,12 @@ def learn_correspondence(params: Params, q_net: nn.Module, env_model: nn.Module,
         pools[0].images, pools[1].images = saved["pools"]
         log.restore(saved["log"])
         rng.bit_generator.state = saved["rng"]
+        noise.set_state(saved["noise"])
         state = saved["state"]
         print(f"resuming from checkpoint at step {state['step']}", file=sys.stderr)
     else:
         search = sample_batch(mem_s, mem_t, cfg.search_batch, rng, device)
-        state["search"] = search_angle(models, search, q_net, env_model, weights, cfg.angle_candidates,
-                                       rng, cfg.gan_mode, cfg.cycle_change_weight)
+        state["search"] = search_angle(models, search, q, env_model, loss, cfg.angle_candidates, rng)
     if progress:
         log.start_bar()
     last_save = log.seconds
@@ -320,7 +380,8 @@ def learn_correspondence(params: Params, q_net: nn.Module, env_model: nn.Module,
     def save() -> None:
         ckpt.save({**{n: getattr(models, n).state_dict() for n in ("g_s", "g_t", "d_s", "d_t")},
                    "opts": [o.state_dict() for o in opts], "pools": [pools[0].images, pools[1].images],
-                   "log": log.state(), "rng": rng.bit_generator.state, "state": state})
+                   "log": log.state(), "rng": rng.bit_generator.state, "noise": noise.get_state(),
+                   "state": state})
 
     with saved_on_interrupt(save):
         while state["step"] < cfg.steps:
@@ -330,7 +391,7 @@ def learn_correspondence(params: Params, q_net: nn.Module, env_model: nn.Module,
                 for group in opt.param_groups:
                     group["lr"] = group["base_lr"] * factor
             out = update(models, opts, pools, sample_batch(mem_s, mem_t, cfg.batch_size, rng, device),
-                         q_net, env_model, weights, cfg)
+                         q, env_model, loss, cfg, noise)
             for k, v in out.items():
                 sums[k] += v
             count += 1

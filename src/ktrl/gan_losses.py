@@ -1,7 +1,10 @@
 """Pure loss functions of the RL-specific CycleGAN. Each returns a scalar tensor; callers weight
 them and run backward(). Frames are float32 in [0, 1].
 
-    L = L_GAN + lambda_cyc * L_cyc + lambda_q * L_Q + lambda_m * L_M
+    L = L_GAN + lambda_cyc * L_cyc + lambda_q * L_Q + lambda_m * L_M  (+ lambda_f * L_F, beyond the paper)
+
+Every difference is taken in fp32, whatever dtype autocast gave its two sides: a bf16 Q value of
+order 1 is resolved only to 0.004-0.008, and an error below half of that would have no gradient.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import torch
 import torch.nn.functional as F
 
 GanMode = Literal["lsgan", "log"]
+QLossMode = Literal["value", "advantage", "policy"]
 
 
 def gan_loss(logits: torch.Tensor, real: bool, mode: GanMode) -> torch.Tensor:
@@ -45,6 +49,7 @@ def cycle_loss(real_s: torch.Tensor, rec_s: torch.Tensor, real_t: torch.Tensor,
     state, so that the few pixels that move weigh as much as the static court; 0 is the paper's
     unweighted term exactly.
     """
+    real_s, rec_s, real_t, rec_t = real_s.float(), rec_s.float(), real_t.float(), rec_t.float()
     if change_weight == 0.0:
         return (rec_s - real_s).abs().mean() + (rec_t - real_t).abs().mean()
     return ((motion_weights(real_s, change_weight) * (rec_s - real_s).abs()).mean()
@@ -52,17 +57,51 @@ def cycle_loss(real_s: torch.Tensor, rec_s: torch.Tensor, real_t: torch.Tensor,
 
 
 def q_loss(q_net: Callable[[torch.Tensor], torch.Tensor], real_s: torch.Tensor,
-           rec_s: torch.Tensor) -> torch.Tensor:
-    """L_Q = E_{s in M_S, all a} |Q_S(G_T(G_S(s)), a) - Q_S(s, a)|; Q_S(s) is a fixed target."""
+           rec_s: torch.Tensor, mode: QLossMode = "value", temperature: float = 1.0) -> torch.Tensor:
+    """The Q-loss between Q_S at a source state and at its reconstruction; Q_S(s) is a fixed target.
+
+    value (the paper):  E_{s in M_S, all a} |Q_S(G_T(G_S(s)), a) - Q_S(s, a)|
+    advantage:          the same on A(s, a) = Q_S(s, a) - mean_a' Q_S(s, a'): the state's value,
+                        which no action changes and which dominates Q in Pong, drops out
+    policy:             E_s KL(pi(s) || pi(rec)), pi = softmax(Q_S / temperature) over actions
+    """
     with torch.no_grad():
-        q_real = q_net(real_s)
-    return (q_net(rec_s) - q_real).abs().mean()
+        q_real = q_net(real_s).float()
+    q_rec = q_net(rec_s).float()
+    if mode == "value":
+        return (q_rec - q_real).abs().mean()
+    if mode == "advantage":
+        return ((q_rec - q_rec.mean(1, keepdim=True)) - (q_real - q_real.mean(1, keepdim=True))).abs().mean()
+    log_p, log_r = F.log_softmax(q_real / temperature, 1), F.log_softmax(q_rec / temperature, 1)
+    return (log_p.exp() * (log_p - log_r)).sum(1).mean()
+
+
+def feature_loss(features: Callable[[torch.Tensor], torch.Tensor], real_s: torch.Tensor,
+                 rec_s: torch.Tensor) -> torch.Tensor:
+    """L_F = E_{s in M_S} |phi(G_T(G_S(s))) - phi(s)|, phi = Q_S's features (what Q_S sees of a
+    state, not its raw pixels: a 2-pixel ball weighs in phi as much as Q_S makes it weigh)."""
+    with torch.no_grad():
+        f_real = features(real_s).float()
+    return (features(rec_s).float() - f_real).abs().mean()
 
 
 def model_loss(env_model: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], mapped_t: torch.Tensor,
                action_t: torch.Tensor, mapped_next_t: torch.Tensor) -> torch.Tensor:
     """L_M = E_{(s_t, a_t, s_t+1) in M_T} |F_S(G_T(s_t), a_t) - G_T(s_t+1)| (identity action map)."""
-    return (env_model(mapped_t, action_t) - mapped_next_t).abs().mean()
+    return (env_model(mapped_t, action_t).float() - mapped_next_t.float()).abs().mean()
+
+
+def quantize(x: torch.Tensor, noise: float = 0.0, generator: torch.Generator | None = None) -> torch.Tensor:
+    """x in [0, 1] -> Gaussian noise of std `noise` added, clamped, rounded to the 256 levels of a
+    uint8 frame; the gradient passes straight through (d out / d x = 1).
+
+    Put between G_S and G_T in the cycle, it leaves no room for a message hidden in signals fainter
+    than half a grey level: what the cycle carries must be visible in a frame."""
+    y = x.float()
+    if noise > 0.0:
+        y = y + noise * torch.randn(y.shape, generator=generator, device=y.device, dtype=y.dtype)
+    y = (y.clamp(0.0, 1.0) * 255.0).round() / 255.0
+    return x.float() + (y - x.float()).detach()
 
 
 def weighted_sum(terms: dict[str, torch.Tensor], weights: dict[str, float]) -> torch.Tensor:

@@ -4,7 +4,15 @@ All take and give frame stacks as float32 in [0, 1] (the value range shared with
     RotationGenerator   (B,C,H,W) -> (B,C,H,W)   one learnable angle, a spatial-transformer layer
     ResnetGenerator     (B,C,H,W) -> (B,C',H,W)  the CycleGAN ResNet generator, optionally fed a
                                                  one-hot action at one residual block (F_S)
+    FramewiseGenerator  (B,C,H,W) -> (B,C,H,W)   one single-frame ResNet applied to each frame alike
     PatchDiscriminator  (B,C,H,W) -> (B,1,h,w)   PatchGAN logits, one per image patch
+
+Precision under bf16 autocast: whatever reaches a discriminator or a loss takes one numeric path
+for real and generated states. A correspondence generator's last layer and sigmoid run in fp32
+(`out_fp32`), so that it can give any fp32 value a real frame has, and the discriminator maps its
+input to [-1, 1] in fp32 before the first convolution rounds real and fake alike. With a bf16
+sigmoid, a fake background pixel could only be -0.316406 or -0.320312 at the first conv where a
+real one is -0.318359: about 90% of a fake's pixels lay off the value set of real frames.
 """
 
 from __future__ import annotations
@@ -77,12 +85,13 @@ class ResnetGenerator(nn.Module):
 
     def __init__(self, in_channels: int = 4, out_channels: int = 4, filters: int = 16,
                  blocks: int = 3, norm: str = "instance", n_actions: int = 0, action_block: int = -1,
-                 squash: bool = True, downsampling: int = 2):
+                 squash: bool = True, downsampling: int = 2, out_fp32: bool = False):
         super().__init__()
         self.arch = {"in_channels": in_channels, "out_channels": out_channels, "filters": filters,
                      "blocks": blocks, "norm": norm, "n_actions": n_actions, "action_block": action_block,
-                     "squash": squash, "downsampling": downsampling}
+                     "squash": squash, "downsampling": downsampling, "out_fp32": out_fp32}
         self.squash = squash
+        self.out_fp32 = out_fp32
         f = filters
         self.n_actions = n_actions
         self.action_block = action_block % blocks if n_actions else -1
@@ -112,19 +121,52 @@ class ResnetGenerator(nn.Module):
             planes = onehot[:, :, None, None].expand(-1, -1, *h.shape[2:])
         for i, block in enumerate(self.blocks):
             h = block(h, planes if i == self.action_block else None)
-        out = self.up(h)
+        if self.out_fp32:
+            h = self.up[:-1](h)
+            with torch.autocast(h.device.type, enabled=False):
+                out = self.up[-1](h.float())
+        else:
+            out = self.up(h)
         # The decoder's padding makes 84 -> 21 -> 84 exact; other sizes are cropped back.
         out = out[..., : x.shape[-2], : x.shape[-1]]
-        return torch.sigmoid(out) if self.squash else out
+        if not self.squash:
+            return out
+        if self.out_fp32:
+            with torch.autocast(out.device.type, enabled=False):
+                return torch.sigmoid(out.float())
+        return torch.sigmoid(out)
+
+
+class FramewiseGenerator(nn.Module):
+    """One single-frame ResNet generator applied to every frame of a stack alike.
+
+    The authors' code tiles a stack's frames into one image and maps it with one set of filters;
+    a 4-channel first layer instead mixes the frames, and a moving paddle then leaves a ghost of
+    its earlier position in the newest frame. Here the frames never mix: (B,C,H,W) is mapped as
+    (B*C,1,H,W). Per frame stack it costs C single-frame passes.
+    """
+
+    def __init__(self, filters: int = 16, blocks: int = 3, norm: str = "instance", downsampling: int = 2,
+                 out_fp32: bool = True):
+        super().__init__()
+        self.frame = ResnetGenerator(1, 1, filters, blocks, norm, downsampling=downsampling,
+                                     out_fp32=out_fp32)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        b, c, h, w = x.shape
+        return self.frame(x.reshape(b * c, 1, h, w)).reshape(b, c, h, w)
 
 
 class ResnetRotationGenerator(nn.Module):
-    """A ResNet generator followed by the rotation layer."""
+    """A ResNet generator (frame-wise or not) followed by the rotation layer."""
 
     def __init__(self, channels: int = 4, filters: int = 16, blocks: int = 3, norm: str = "instance",
-                 downsampling: int = 2):
+                 downsampling: int = 2, framewise: bool = False, out_fp32: bool = False):
         super().__init__()
-        self.resnet = ResnetGenerator(channels, channels, filters, blocks, norm, downsampling=downsampling)
+        self.resnet: nn.Module = (
+            FramewiseGenerator(filters, blocks, norm, downsampling, out_fp32) if framewise else
+            ResnetGenerator(channels, channels, filters, blocks, norm, downsampling=downsampling,
+                            out_fp32=out_fp32))
         self.rotation = RotationGenerator()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -151,7 +193,23 @@ class PatchDiscriminator(nn.Module):
         self.net = nn.Sequential(*mods)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net(x * 2.0 - 1.0)
+        return self.net(to_signed(x))
+
+
+def to_signed(x: torch.Tensor) -> torch.Tensor:
+    """[0, 1] -> [-1, 1] in fp32 whatever the input dtype or autocast: a real frame and a generated
+    one with the same values give bit-identical results, rounded only by the first convolution."""
+    with torch.autocast(x.device.type, enabled=False):
+        return x.float() * 2.0 - 1.0
+
+
+def set_fp32_output(module: nn.Module) -> nn.Module:
+    """Run the last layer of every ResNet generator inside `module` in fp32 (weights unchanged):
+    a loaded F_S then gives L_M an fp32 prediction under bf16 autocast."""
+    for m in module.modules():
+        if isinstance(m, ResnetGenerator):
+            m.out_fp32 = True
+    return module
 
 
 def init_weights(module: nn.Module, std: float = 0.02) -> None:

@@ -48,7 +48,8 @@ def identity_fit(params: Params, q_net: torch.nn.Module, mem: Transitions, updat
     cfg = params.correspondence
     torch.manual_seed(params.seed)
     rng = np.random.default_rng(params.seed)
-    g = build_generator(cfg.generator, cfg.filters, cfg.blocks, downsampling=cfg.downsampling)
+    g = build_generator(cfg.generator, cfg.filters, cfg.blocks, downsampling=cfg.downsampling,
+                        framewise=cfg.framewise)
     opt = torch.optim.Adam(g.parameters(), lr, betas=(cfg.beta1, cfg.beta2))
     every = max(1, updates // max(1, evals))
     points, start = [], time.perf_counter()

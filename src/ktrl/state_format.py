@@ -115,7 +115,8 @@ class Frames(StateFormat):
     def generator(self, cfg, obs_shape):
         from ktrl.correspondence import build_generator
 
-        return build_generator(cfg.generator, cfg.filters, cfg.blocks, downsampling=cfg.downsampling)
+        return build_generator(cfg.generator, cfg.filters, cfg.blocks, downsampling=cfg.downsampling,
+                               framewise=cfg.framewise)
 
     def discriminator(self, cfg, obs_shape):
         from ktrl.gan_networks import PatchDiscriminator, init_weights
