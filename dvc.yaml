@@ -3,7 +3,7 @@
 plots:
   - metrics/plots/correspondence_losses.csv:
       x: step
-      y: [gan, cyc, q, m, d]
+      y: [gan, cyc, q, m, f, d]
       title: "learn_correspondence: loss terms (unweighted)"
   - finetune:
       x: games

@@ -109,6 +109,12 @@ def test_params_refuse_a_transform_or_generator_of_the_other_format(tmp_path):
     path.write_text(yaml.safe_dump(weighted))
     with pytest.raises(ConfigError, match="correspondence.cycle_change_weight: .*vector states"):
         load_params(path)
+    for key, value in (("cycle_quantize", True), ("framewise", True)):
+        frame_only = cartpole_params()
+        frame_only["correspondence"][key] = value
+        path.write_text(yaml.safe_dump(frame_only))
+        with pytest.raises(ConfigError, match=f"correspondence.{key}: .*vector states"):
+            load_params(path)
 
 
 def test_vector_networks_shapes_and_gradient_through_frozen_q():

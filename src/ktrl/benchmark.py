@@ -13,6 +13,7 @@ import os
 import platform
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -111,6 +112,29 @@ def correspondence_steps_per_second(params: Params, generator: str, seconds: flo
     return steps / (time.perf_counter() - start)
 
 
+# (label, generator, correspondence keys changed from the params) of each correspondence line.
+CORRESPONDENCE_SETTINGS: list[tuple[str, str, dict]] = [
+    ("rotation", "rotation", {}),
+    ("resnet", "resnet", {}),
+    ("resnet_rotation", "resnet_rotation", {}),
+    ("resnet, 84x84 inside (downsampling 0)", "resnet", {"downsampling": 0}),
+    ("resnet, frame-wise", "resnet", {"framewise": True}),
+    ("resnet_rotation, frame-wise", "resnet_rotation", {"framewise": True}),
+    ("resnet, downsampling 0, quantised cycle", "resnet", {"downsampling": 0, "cycle_quantize": True,
+                                                           "cycle_noise": 0.01}),
+]
+
+
+def cpu_bf16() -> str:
+    """Whether this CPU computes bf16 natively (AMX or AVX512-BF16) or torch emulates it."""
+    try:
+        flags = set(Path("/proc/cpuinfo").read_text().split())
+    except OSError:
+        return "unknown"
+    native = sorted(flags & {"amx_bf16", "avx512_bf16"})
+    return "native (" + ", ".join(native) + ")" if native else "emulated (no amx_bf16 or avx512_bf16)"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--params", default="params.yaml")
@@ -120,7 +144,7 @@ def main() -> None:
     torch.set_num_threads(os.cpu_count() or 1)
     cfg = params.source
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
-          f"game {params.env.game}, network width {cfg.width}, bf16 {cfg.bf16}")
+          f"game {params.env.game}, network width {cfg.width}, bf16 {cfg.bf16}; CPU bf16 {cpu_bf16()}")
     for n in sorted({1, cfg.pqn.num_envs}):
         rate = env_steps_per_second(params, n, args.seconds / 2)
         print(f"env only, {n:3d} envs, random actions : {rate:8.0f} agent steps/s")
@@ -138,13 +162,13 @@ def main() -> None:
           f"{learning_steps_per_second(params, 'dqn', args.seconds):8.0f} agent steps/s")
     c = params.correspondence
     print(f"correspondence, batch {c.batch_size}, ResNet {c.filters}x{c.blocks}, "
-          f"PatchGAN {c.disc_filters}x{c.disc_layers}:")
-    for generator in ("rotation", "resnet", "resnet_rotation"):
-        rate = correspondence_steps_per_second(params, generator, args.seconds / 2)
-        print(f"  {generator:16s}: {rate:8.2f} updates/s")
-    full = dataclasses.replace(params, correspondence=dataclasses.replace(c, downsampling=0))
-    rate = correspondence_steps_per_second(full, "resnet", args.seconds / 2)
-    print(f"  resnet, 84x84 inside (downsampling 0): {rate:8.2f} updates/s")
+          f"PatchGAN {c.disc_filters}x{c.disc_layers} (updates/s, bf16 autocast | fp32):")
+    for label, generator, changes in CORRESPONDENCE_SETTINGS:
+        setting = dataclasses.replace(params, correspondence=dataclasses.replace(c, **changes))
+        rates = [correspondence_steps_per_second(
+            dataclasses.replace(setting, correspondence=dataclasses.replace(setting.correspondence, bf16=b)),
+            generator, args.seconds / 4) for b in (True, False)]
+        print(f"  {label:44s}: {rates[0]:6.2f} | {rates[1]:6.2f}")
     vec = preset_params("cartpole", args.params)
     v, vc = vec.source, vec.correspondence
     print(f"vector states ({vec.env.game}, preset cartpole, MLP {v.mlp_hidden}x2):")
