@@ -228,10 +228,9 @@ def update(models: Models, opts: tuple[torch.optim.Optimizer, ...], pools: tuple
            cfg: CorrespondenceConfig, noise: torch.Generator | None = None) -> dict[str, float]:
     """One generator step then one discriminator step; returns each term as a float."""
     opt_g, opt_d = opts
-    device_type = batch.real_s.device.type
     for d in models.discriminators():
         d.requires_grad_(False)
-    with torch.autocast(device_type, dtype=torch.bfloat16, enabled=cfg.bf16):
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
         terms, fakes = generator_terms(models, batch, q, env_model, loss, noise)
         total = weighted_sum({k: v.float() for k, v in terms.items()}, loss.weights)
     opt_g.zero_grad(set_to_none=True)
@@ -239,7 +238,7 @@ def update(models: Models, opts: tuple[torch.optim.Optimizer, ...], pools: tuple
     opt_g.step()
     for d in models.discriminators():
         d.requires_grad_(True)
-    with torch.autocast(device_type, dtype=torch.bfloat16, enabled=cfg.bf16):
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
         fake_s, fake_t = pools[0].query(fakes["fake_s"]), pools[1].query(fakes["fake_t"])
         std = loss.disc_noise
         loss_d = (discriminator_loss(models.d_s, batch.real_s, fake_s, loss.gan_mode, std, noise)
