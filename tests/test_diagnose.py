@@ -37,7 +37,7 @@ def test_q_gaps_by_hand():
     assert gaps["states"] == 4
     np.testing.assert_allclose(gaps["median_gap"], np.median([0.1, 0.01, 0.001, 0.0001]), rtol=1e-4)
     assert gaps["median_bf16_step"] == 2.0 ** -7  # bf16 numbers in [1, 2) lie 1/128 apart
-    assert gaps["share_gap_below_half_step"] == 0.75  # all but 0.1 are below 1/256
+    assert gaps["share_gap_below_half_step"] == 0.5  # 0.001 and 0.0001 are below 1/256
 
 
 def test_the_diagnosis_prints_its_three_parts_on_a_tiny_pipeline(repo: Path):
