@@ -68,8 +68,8 @@ def _grad_from(term: str, generator: str) -> float:
     from ktrl.correspondence import generator_terms
     from ktrl.gan_losses import weighted_sum
 
-    terms, _ = generator_terms(models, batch, q_net, f, weights)
     w = {"gan": 0.0, "cyc": 0.0, "q": 0.0, "m": 0.0, "f": 0.0, term: 1.0}
+    terms, _ = generator_terms(models, batch, q_net, f, LossSettings(w))
     total = weighted_sum(terms, w)
     models.g_t.zero_grad()
     total.backward()
@@ -118,11 +118,41 @@ def test_angle_search_finds_the_inverse_of_an_unknown_quarter_turn():
 
 
 @pytest.mark.parametrize("kind", ["resnet", "resnet_rotation"])
-def test_a_saved_generator_comes_back_with_its_downsampling(tmp_path, kind):
-    g = build_generator(kind, 4, 1, downsampling=1).eval()
+@pytest.mark.parametrize("framewise", [False, True])
+def test_a_saved_generator_comes_back_with_its_downsampling(tmp_path, kind, framewise):
+    g = build_generator(kind, 4, 1, downsampling=1, framewise=framewise).eval()
     save_generator(tmp_path / "g.pt", g, {"best_eval_reward": 0.0})
     back = load_generator(tmp_path / "g.pt")
     resnet = back if kind == "resnet" else back.resnet
+    resnet = resnet.frame if framewise else resnet
     assert resnet.arch["downsampling"] == 1 and len(resnet.down) == 4 + 3
+    assert resnet.down[1].in_channels == (1 if framewise else 4)
     x = torch.rand(2, 4, 84, 84)
     torch.testing.assert_close(back(x), g(x))
+
+
+@pytest.mark.parametrize("options", [
+    {"q_loss": "advantage"},
+    {"q_loss": "policy", "q_temperature": 0.01},
+    {"feature_weight": 1.0},
+    {"cycle_quantize": True, "cycle_noise": 0.01},
+    {"disc_noise": 0.05},
+    {"framewise": True},
+])
+@pytest.mark.parametrize("bf16", [False, True])
+def test_every_option_gives_finite_terms_and_leaves_q_s_and_f_s_frozen(options, bf16):
+    models, opts, pools, batch, q_net, f, weights, cfg = _setup("resnet", {"cyc": 1.0, "q": 1.0, "m": 1.0})
+    cfg = dataclasses.replace(cfg, bf16=bf16, **options)
+    models = make_models(cfg, torch.device("cpu"))
+    opts = make_optimizers(models, cfg)
+    loss = LossSettings({"gan": 1.0, "cyc": 1.0, "q": 1.0, "m": 1.0, "f": cfg.feature_weight}, cfg.gan_mode,
+                        cfg.cycle_change_weight, cfg.q_loss, cfg.q_temperature, cfg.cycle_quantize,
+                        cfg.cycle_noise, cfg.disc_noise)
+    q_before, f_before, g_before = _state(q_net), _state(f), _state(models.g_t)
+    out = update(models, opts, pools, batch, q_net, f, loss, cfg, torch.Generator().manual_seed(0))
+    assert all(np.isfinite(v) for v in out.values())
+    assert (out["f"] > 0.0) == (cfg.feature_weight > 0.0)
+    for before, module in ((q_before, q_net), (f_before, f)):
+        for k, v in module.state_dict().items():
+            torch.testing.assert_close(v, before[k])
+    assert any(not torch.equal(v, g_before[k]) for k, v in models.g_t.state_dict().items())

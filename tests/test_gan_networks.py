@@ -137,9 +137,24 @@ def test_set_fp32_output_changes_no_weight_and_only_the_last_layer_s_rounding():
     before = {k: v.clone() for k, v in f.state_dict().items()}
     x, a = torch.rand(2, 4, 84, 84), torch.tensor([0, 3])
     plain = f(x, a)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        rounded = f(x, a)
     set_fp32_output(f)
     assert all(torch.equal(v, before[k]) for k, v in f.state_dict().items())
     torch.testing.assert_close(f(x, a), plain)  # no autocast: the same numbers
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        precise = f(x, a)
+    assert precise.dtype == torch.float32
+    assert float((precise - plain).abs().max()) < float((rounded.float() - plain).abs().max())
+
+
+def test_the_rotation_layer_computes_in_fp32_under_bf16_autocast():
+    g = RotationGenerator(3.0).train()  # bilinear, off the pixel grid
+    x = torch.rand(2, 4, 84, 84)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        y = g(x)
+    assert y.dtype == torch.float32
+    torch.testing.assert_close(y, g(x), rtol=0, atol=0)
 
 
 def test_the_framewise_generator_never_mixes_the_frames_of_a_stack():

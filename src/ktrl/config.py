@@ -343,6 +343,10 @@ def check_state_format(params: Params, where: str = "params.yaml: ") -> Params:
     if vectors and params.correspondence.framewise:
         raise ConfigError(f"{where}correspondence.framewise: maps the frames of a stack; vector states "
                           "have none (use false)")
+    c = params.correspondence
+    if c.cycle_noise > 0.0 and not c.cycle_quantize:
+        raise ConfigError(f"{where}correspondence.cycle_noise: is added before the cycle's rounding; "
+                          "set correspondence.cycle_quantize: true, or use 0")
     if vectors and params.source.algo != "pqn":
         raise ConfigError(f"{where}source.algo: {params.source.algo!r} replays frame stacks; "
                           "vector states learn with pqn")

@@ -211,7 +211,8 @@ def generator_terms(models: Models, batch: Batch, q: PreciseQ, env_model: nn.Mod
         "cyc": cycle_loss(real_s, rec_s, real_t, rec_t, loss.cycle_change_weight),
         "q": q_loss(q, real_s, rec_s, loss.q_loss, loss.q_temperature),
         "m": model_loss(env_model, fake_s, batch.action_t, models.g_t(batch.next_t)),
-        "f": feature_loss(q.features, real_s, rec_s),
+        # Q_S's features cost two more passes through its convolutions: only when weighed.
+        "f": feature_loss(q.features, real_s, rec_s) if loss.weights.get("f", 0.0) > 0.0 else torch.zeros(()),
     }
     return terms, {"fake_s": fake_s, "fake_t": fake_t}
 
@@ -274,7 +275,8 @@ def evaluate_transfer(q_net: nn.Module, g_t: nn.Module, params: Params, games: i
 
 
 def search_angle(models: Models, batch: Batch, q: PreciseQ, env_model: nn.Module,
-                 loss: LossSettings, candidates: int, rng: np.random.Generator) -> list[float]:
+                 loss: LossSettings, candidates: int, rng: np.random.Generator,
+                 noise: torch.Generator | None = None) -> list[float]:
     """Start the rotation layers where the RL terms are lowest, found from the data.
 
     The losses are not convex in the angle (L_M on Pong has local minima at 0 and at the wrong
@@ -298,7 +300,7 @@ def search_angle(models: Models, batch: Batch, q: PreciseQ, env_model: nn.Module
         with torch.no_grad():
             for a in angles:
                 rot.angle.data.fill_(a)
-                terms, _ = generator_terms(models, batch, q, env_model, loss)
+                terms, _ = generator_terms(models, batch, q, env_model, loss, noise)
                 losses.append(float(sum(w * terms[k] for k, w in rl.items())))
         rot.angle.data.fill_(angles[int(np.argmin(losses))])
         first = first or losses
@@ -367,7 +369,7 @@ def learn_correspondence(params: Params, q_net: nn.Module, env_model: nn.Module,
         print(f"resuming from checkpoint at step {state['step']}", file=sys.stderr)
     else:
         search = sample_batch(mem_s, mem_t, cfg.search_batch, rng, device)
-        state["search"] = search_angle(models, search, q, env_model, loss, cfg.angle_candidates, rng)
+        state["search"] = search_angle(models, search, q, env_model, loss, cfg.angle_candidates, rng, noise)
     if progress:
         log.start_bar()
     last_save = log.seconds

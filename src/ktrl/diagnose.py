@@ -181,6 +181,9 @@ def main(argv: list[str] | None = None) -> None:
              ("(c) the same rounded to bf16 (a bf16 sigmoid's output)", perfect.bfloat16()),
              ("(d) other states of M_S", other)]
     for name, fake in cases:
+        if fake is not perfect and fake.dtype == perfect.dtype and torch.equal(fake, perfect):
+            print(f"   {name:58s} the same states as (a)", flush=True)
+            continue
         sep = discriminator_separation(make_d, real, fake, args.disc_steps, c.batch_size, c.lr,
                                        (c.beta1, c.beta2), rng, c.bf16)
         print(f"   {name:58s} loss {sep.loss:.4f}  accuracy {sep.accuracy:.3f}", flush=True)

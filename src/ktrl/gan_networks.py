@@ -47,13 +47,17 @@ class RotationGenerator(nn.Module):
         return d - 360.0 if d > 180.0 else d
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        c, s = torch.cos(self.angle), torch.sin(self.angle)
-        zero = torch.zeros_like(c)
-        theta = torch.stack([torch.stack([c, -s, zero]), torch.stack([s, c, zero])])
-        theta = theta.to(x.dtype).expand(x.shape[0], 2, 3)
-        grid = F.affine_grid(theta, list(x.shape), align_corners=False)
-        mode = "bilinear" if self.training else "nearest"
-        return F.grid_sample(x, grid, mode=mode, padding_mode="zeros", align_corners=False)
+        # In fp32 whatever the autocast: affine_grid's matrix product would round the sampling
+        # grid to bf16, about 0.16 pixels at the frame's edge.
+        with torch.autocast(x.device.type, enabled=False):
+            x = x.float()
+            c, s = torch.cos(self.angle), torch.sin(self.angle)
+            zero = torch.zeros_like(c)
+            theta = torch.stack([torch.stack([c, -s, zero]), torch.stack([s, c, zero])])
+            theta = theta.float().expand(x.shape[0], 2, 3)
+            grid = F.affine_grid(theta, list(x.shape), align_corners=False)
+            mode = "bilinear" if self.training else "nearest"
+            return F.grid_sample(x, grid, mode=mode, padding_mode="zeros", align_corners=False)
 
 
 def _norm(kind: str, c: int) -> nn.Module:
