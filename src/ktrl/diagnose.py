@@ -70,6 +70,9 @@ def term_gradients(params: Params, q_net: nn.Module, env_model: nn.Module, mem_s
                 terms, _ = generator_terms(models, batch, net, env_model, loss)
             keys = list(terms) if name == "" else ["q"]
             for k in keys:
+                if not terms[k].requires_grad:  # a term left out at weight 0 (L_F)
+                    sums[k + name] = 0.0
+                    continue
                 grads = torch.autograd.grad(loss.weights[k] * terms[k].float(), params_g, retain_graph=True,
                                             allow_unused=True)
                 norm = math.sqrt(sum(float(g.float().square().sum()) for g in grads if g is not None))
