@@ -185,12 +185,22 @@ def test_ctrl_c_saves_a_checkpoint_and_exits_non_zero(repo: Path):
     _set_params(repo, {"source.total_steps": 10_000_000, "source.checkpoint_seconds": 1e6})
     cmd = [sys.executable, "stages/train_source.py", "--model", "models/q_source.pt",
            "--metrics", "metrics/source.json", "--curve", "metrics/plots/source_curve.csv"]
-    proc = subprocess.Popen(cmd, cwd=repo, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    proc = subprocess.Popen(cmd, cwd=repo, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             env={**os.environ, "DVC_NO_ANALYTICS": "1"}, start_new_session=True)
-    time.sleep(15)  # well into training: start-up takes a few seconds
-    assert proc.poll() is None
+    # Wait until the progress bar reports a loss (an update has run), however slow the machine.
+    os.set_blocking(proc.stderr.fileno(), False)
+    seen, deadline = b"", time.time() + 300
+    while b"loss=" not in seen and proc.poll() is None and time.time() < deadline:
+        try:
+            seen += os.read(proc.stderr.fileno(), 65536)
+        except BlockingIOError:
+            time.sleep(0.2)
+    assert proc.poll() is None, seen.decode(errors="replace")
+    assert b"loss=" in seen, "no update within 300 s"
     os.killpg(proc.pid, signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
+    os.set_blocking(proc.stderr.fileno(), True)
+    _, rest = proc.communicate(timeout=120)
+    err = (seen + rest).decode(errors="replace")
     assert proc.returncode == 130, err
     assert "interrupted: checkpoint saved" in err
     states = list((repo / ".checkpoints").glob("train_source-*/state.pt"))
