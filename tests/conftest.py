@@ -12,6 +12,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from ktrl.runtime import native_bf16
+
 ROOT = Path(__file__).resolve().parents[1]
 SKIP = {".git", ".checkpoints", "models", "data", "metrics", ".pytest_cache", ".ruff_cache",
         "__pycache__", "dvc.lock", ".venv"}
@@ -22,6 +24,11 @@ def tiny_params() -> dict:
     p = yaml.safe_load((ROOT / "params.yaml").read_text())
     p = copy.deepcopy(p)
     p["device"] = "cpu"
+    # bf16 autocast where the CPU computes it natively; where torch emulates it, fp32 runs the tiny
+    # pipelines 2-3x faster (the learner's bf16 path is covered by unit tests either way).
+    if native_bf16() is None:
+        for section in ("source", "env_model", "correspondence"):
+            p[section]["bf16"] = False
     p["source"].update(total_steps=1024, eval_games=20, eval_envs=20, curve_every=256,
                        checkpoint_seconds=0.001)
     p["source"]["pqn"].update(num_envs=8, rollout_steps=16, minibatches=2)

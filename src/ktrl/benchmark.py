@@ -13,7 +13,6 @@ import os
 import platform
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -24,6 +23,7 @@ from ktrl.dqn import train_dqn
 from ktrl.envs import AtariEnvs
 from ktrl.pqn import train_pqn
 from ktrl.presets import preset_params
+from ktrl.runtime import native_bf16
 from ktrl.state_format import FRAMES, state_format
 
 
@@ -126,13 +126,9 @@ CORRESPONDENCE_SETTINGS: list[tuple[str, str, dict]] = [
 
 
 def cpu_bf16() -> str:
-    """Whether this CPU computes bf16 natively (AMX or AVX512-BF16) or torch emulates it."""
-    try:
-        flags = set(Path("/proc/cpuinfo").read_text().split())
-    except OSError:
-        return "unknown"
-    native = sorted(flags & {"amx_bf16", "avx512_bf16"})
-    return "native (" + ", ".join(native) + ")" if native else "emulated (no amx_bf16 or avx512_bf16)"
+    """Whether this CPU computes bf16 natively or torch emulates it."""
+    native = native_bf16()
+    return f"native ({native})" if native else "emulated (no amx_bf16 or avx512_bf16)"
 
 
 def main() -> None:

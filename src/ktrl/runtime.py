@@ -30,3 +30,16 @@ def resolve_device(name: str) -> torch.device:
         raise KtError("device: cuda was requested but torch sees no CUDA device (use auto or cpu)")
     print("device: auto -> cpu (no CUDA device found)", file=sys.stderr)
     return torch.device("cpu")
+
+
+def native_bf16() -> str | None:
+    """The CPU flags that compute bf16 natively (amx_bf16, avx512_bf16), or None where torch emulates
+    bf16 (measured on such a CPU: a half-width Q-network trains 1.6x and plays 2.8x slower under bf16
+    autocast than in fp32)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = set(f.read().split())
+    except OSError:
+        return None
+    native = sorted(flags & {"amx_bf16", "avx512_bf16"})
+    return ", ".join(native) or None
