@@ -183,8 +183,8 @@ def main(argv: list[str] | None = None) -> None:
              (b_name, perfect.to(dtype)),
              ("(c) the same rounded to bf16 (a bf16 sigmoid's output)", perfect.bfloat16()),
              ("(d) other states of M_S", other)]
-    for name, fake in cases:
-        if fake is not perfect and fake.dtype == perfect.dtype and torch.equal(fake, perfect):
+    for k, (name, fake) in enumerate(cases):
+        if k > 0 and fake.dtype == perfect.dtype and torch.equal(fake, perfect):
             print(f"   {name:58s} the same states as (a)", flush=True)
             continue
         sep = discriminator_separation(make_d, real, fake, args.disc_steps, c.batch_size, c.lr,
