@@ -12,6 +12,7 @@ from ktrl.io import write_json
 from ktrl.modelio import load_qnetwork
 from ktrl.resources import MB, require_free_disk
 from ktrl.runtime import resolve_device, seed_everything
+from ktrl.state_format import check_model_fits
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -24,7 +25,7 @@ def main(argv: list[str] | None = None) -> None:
     require_free_disk(args.metrics, MB, "evaluate")
     device = resolve_device(params.device)
     seed_everything(params.seed)
-    q_net, _ = load_qnetwork(args.q_source, device)
+    q_net = check_model_fits(args.q_source, *load_qnetwork(args.q_source, device), params.env)
     g_t = load_generator(args.g_target, device)
     # Seeds unlike those of training and of the evaluations during correspondence learning.
     key = {"seed": params.seed, "env": section_dict(params.env), "target": section_dict(params.target),

@@ -12,6 +12,7 @@ from ktrl.io import write_csv, write_json
 from ktrl.modelio import load_qnetwork, save_qnetwork
 from ktrl.resources import MODEL_STAGE_BYTES, require_free_disk
 from ktrl.runtime import resolve_device, seed_everything
+from ktrl.state_format import check_model_fits
 
 CURVE_COLUMNS = ["step", "games", "reward", "seconds", "eps", "loss"]
 
@@ -33,7 +34,8 @@ def main(argv: list[str] | None = None) -> None:
     require_free_disk(args.model, MODEL_STAGE_BYTES, f"finetune_{args.arm}")
     device = resolve_device(params.device)
     seed_everything(params.seed)
-    q_net = load_qnetwork(args.q_source, device)[0] if args.q_source else None
+    q_net = (check_model_fits(args.q_source, *load_qnetwork(args.q_source, device), params.env)
+             if args.q_source else None)
     g_t = load_generator(args.g_target, device) if args.arm == "transfer" else None
     key = {"arm": args.arm, "seed": params.seed, "env": section_dict(params.env),
            "source": section_dict(params.source), "target": section_dict(params.target),

@@ -16,7 +16,7 @@ from ktrl.memory import read_memory
 from ktrl.modelio import load_qnetwork
 from ktrl.resources import MODEL_STAGE_BYTES, require_free_disk
 from ktrl.runtime import resolve_device, seed_everything
-from ktrl.state_format import state_format
+from ktrl.state_format import check_model_fits, state_format
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -29,8 +29,8 @@ def main(argv: list[str] | None = None) -> None:
     require_free_disk(args.model, MODEL_STAGE_BYTES, "learn_correspondence")
     device = resolve_device(params.device)
     seed_everything(params.seed)
-    q_net, _ = load_qnetwork(args.q_source, device)
-    env_model = load_env_model(args.env_model, device)
+    q_net = check_model_fits(args.q_source, *load_qnetwork(args.q_source, device), params.env)
+    env_model = check_model_fits(args.env_model, load_env_model(args.env_model, device), {}, params.env)
     fmt = state_format(params.env)
     mem_s, _ = read_memory(args.source_memory, expect={"role": "source", "state_format": fmt.name})
     mem_t, attrs_t = read_memory(args.target_memory, expect={"role": "target",

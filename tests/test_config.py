@@ -69,9 +69,37 @@ def test_bad_files(tmp_path):
     with pytest.raises(ConfigError, match="file not found"):
         load_params(tmp_path / "nope.yaml")
     bad = tmp_path / "bad.yaml"
-    bad.write_text("seed: [1,\n")
-    with pytest.raises(ConfigError, match="not valid YAML"):
+    bad.write_text("seed: [1\nx: 2\n")
+    with pytest.raises(ConfigError, match=r"bad.yaml: not valid YAML at line 2: expected ',' or ']'"):
         load_params(bad)
+
+
+@pytest.mark.parametrize("spelling, game", [
+    ("pong", "pong"), ("Pong", "pong"), ("ALE/Pong-v5", "pong"), ("PongNoFrameskip-v4", "pong"),
+    ("PongDeterministic-v4", "pong"), ("Pong-v5", "pong"), ("SpaceInvaders", "space_invaders"),
+    ("CartPole-v1", "CartPole-v1"),
+])
+def test_game_spellings_name_one_game(tmp_path, spelling, game):
+    data = _with("env.game", spelling)
+    if game == "CartPole-v1":
+        data = {**data, "target": {**data["target"], "transform": "orthogonal"},
+                "correspondence": {**data["correspondence"], "generator": "linear"}}
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(data))
+    assert load_params(path).env.game == game
+
+
+@pytest.mark.parametrize("spelling, message", [
+    ("pongg", "params.yaml: env.game: unknown game 'pongg' (did you mean pong?)"),
+    ("ALE/Pongg-v5", "params.yaml: env.game: unknown game 'ALE/Pongg-v5' (did you mean pong?)"),
+    ("CartPol-v1", "params.yaml: env.game: unknown game 'CartPol-v1'"),
+])
+def test_unknown_game_refused_by_name(tmp_path, spelling, message):
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(_with("env.game", spelling)))
+    with pytest.raises(ConfigError) as e:
+        load_params(path)
+    assert str(e.value).startswith(message)
 
 
 @settings(max_examples=60, deadline=None)

@@ -148,7 +148,8 @@ def test_bad_input_one_line_nonzero_no_output(repo: Path):
            "metrics/s.json", "--curve", "metrics/c.csv"]
     out = run(cmd, repo, check=False)
     assert out.returncode == 2
-    assert out.stderr.strip().splitlines()[-1].startswith("error: env.game: unknown ALE game 'pongg'")
+    assert out.stderr.strip().splitlines()[-1] == ("error: params.yaml: env.game: unknown game 'pongg' "
+                                                   "(did you mean pong?)")
     assert not (repo / "models").exists() and not (repo / "metrics").exists()
 
     _set_params(repo, {"env.game": "pong", "memory.transitions": 0})
@@ -162,6 +163,20 @@ def test_bad_input_one_line_nonzero_no_output(repo: Path):
                "--out", "data/s.zarr", "--metrics", "metrics/s.json"], repo, check=False)
     assert out.returncode == 2 and "models/none.pt: model file not found" in out.stderr
     assert not (repo / "data" / "s.zarr").exists()
+
+    # A Q_S of 4 actions on 6-action Pong, and one made for another game: refused before any play.
+    from ktrl.modelio import save_qnetwork
+    from ktrl.networks import QNetwork
+
+    (repo / "models").mkdir()
+    save_qnetwork(repo / "models/q4.pt", QNetwork(4, 0.25), {"game": "pong"})
+    save_qnetwork(repo / "models/qb.pt", QNetwork(6, 0.25), {"game": "breakout"})
+    for model, message in (("models/q4.pt", "models/q4.pt: has 4 actions, env.game 'pong' has 6"),
+                           ("models/qb.pt", "models/qb.pt: made for env.game 'breakout', the params have 'pong'")):
+        out = run([sys.executable, "stages/evaluate.py", "--q-source", model, "--g-target", "models/g.pt",
+                   "--metrics", "metrics/e.json"], repo, check=False)
+        assert out.returncode == 2 and out.stderr.strip().splitlines()[-1] == f"error: {message}"
+    assert not (repo / "metrics" / "e.json").exists()
 
 
 def test_killed_correspondence_resumes_from_its_checkpoint(repo: Path):

@@ -12,7 +12,7 @@ import torch
 from ktrl.config import Params
 from ktrl.modelio import load_qnetwork
 from ktrl.play import Transitions, collect, epsilon_greedy, greedy_policy, random_policy
-from ktrl.state_format import state_format
+from ktrl.state_format import check_model_fits, state_format
 
 Role = Literal["source", "target"]
 
@@ -33,6 +33,7 @@ def collect_memory(params: Params, role: Role, device: torch.device,
             if model is None:
                 raise ValueError("the source memory needs Q_S")
             net, meta = load_qnetwork(model, device)
+            check_model_fits(str(model), net, meta, params.env)
             policy = epsilon_greedy(greedy_policy(net, device), cfg.source_epsilon, envs.n_actions, rng)
             epsilon, name = cfg.source_epsilon, "q_source_epsilon_greedy"
         else:

@@ -9,7 +9,10 @@ its metadata, next to the one-line description that serves as its documentation.
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import functools
 import math
+import re
 import types
 import typing
 from pathlib import Path
@@ -313,11 +316,52 @@ def read_yaml(path: str | Path) -> Any:
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         line = f" at line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError(f"{p}: not valid YAML{line}") from None
+        reason = getattr(e, "problem", None) or str(e).strip().splitlines()[0]
+        raise ConfigError(f"{p}: not valid YAML{line}: {reason}") from None
+
+
+@functools.cache
+def _ale_games() -> frozenset[str]:
+    from ale_py import roms
+
+    return frozenset(roms.get_all_rom_ids())
+
+
+def ale_name(game: str) -> str:
+    """The snake_case ROM id an ALE spelling names: pong, Pong, ALE/Pong-v5, PongNoFrameskip-v4
+    and PongDeterministic-v4 all give 'pong'; SpaceInvaders gives 'space_invaders'. Pure string
+    work: whether the ROM exists is `canonical_game`'s question."""
+    name = game.strip()
+    name = name.removeprefix("ALE/")
+    name = re.sub(r"-v\d+$", "", name)
+    name = re.sub(r"(NoFrameskip|Deterministic)$", "", name)
+    return re.sub(r"(?<=[a-z0-9])(?=[A-Z])", "_", name).lower()
+
+
+def canonical_game(game: str, where: str = "params.yaml: ") -> str:
+    """env.game in the one spelling the stages use: the snake_case ROM id of an ALE game (frames),
+    or a registered gymnasium id of another task (vector states, kept as written). Anything else
+    is refused with the closest names."""
+    ale = ale_name(game)
+    if ale in _ale_games():
+        return ale
+    if re.search(r"-v\d+$", game) and not game.startswith("ALE/"):
+        import gymnasium as gym
+
+        try:
+            gym.spec(game)
+            return game
+        except gym.error.Error:
+            pass
+    close = difflib.get_close_matches(ale, sorted(_ale_games()), n=3)
+    hint = (f" (did you mean {', '.join(close)}?)" if close
+            else " (an ALE ROM id such as pong, or a gymnasium id such as CartPole-v1)")
+    raise ConfigError(f"{where}env.game: unknown game {game!r}{hint}")
 
 
 def is_vector_game(game: str) -> bool:
-    """A gymnasium id (CartPole-v1) names a vector-state task; an ALE ROM id (pong) a frame one."""
+    """A gymnasium id (CartPole-v1) names a vector-state task; an ALE ROM id (pong) a frame one.
+    Takes the canonical spelling (`canonical_game`)."""
     return "-v" in game
 
 
@@ -359,7 +403,9 @@ def load_params(path: str | Path = "params.yaml") -> Params:
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: must be a mapping of keys, got {type(data).__name__}")
     where = f"{Path(path).name}: "
-    return check_state_format(parse(Params, data, where), where)
+    params = parse(Params, data, where)
+    env = dataclasses.replace(params.env, game=canonical_game(params.env.game, where))
+    return check_state_format(dataclasses.replace(params, env=env), where)
 
 
 def section_dict(cfg: Any) -> dict[str, Any]:

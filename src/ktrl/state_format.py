@@ -25,9 +25,11 @@ from ktrl.config import (
     EnvModelConfig,
     SourceConfig,
     TargetConfig,
+    canonical_game,
     is_vector_game,
 )
 from ktrl.envs import Envs
+from ktrl.errors import KtError
 from ktrl.play import Transitions
 
 
@@ -248,3 +250,26 @@ def state_format(env_cfg: EnvConfig) -> StateFormat:
 
 def format_named(name: str) -> StateFormat:
     return {"frames": FRAMES, "vectors": VECTORS}[name]
+
+
+def check_model_fits(path: str, model: nn.Module, meta: dict[str, Any], env_cfg: EnvConfig) -> nn.Module:
+    """Refuse a Q_S or F_S file made for another game, action count or state shape than env.game's,
+    with one line naming the file, what it holds and what the params ask for."""
+    trained = meta.get("game")
+    if trained is not None:
+        try:
+            trained = canonical_game(str(trained))
+        except KtError:
+            pass
+        if trained != env_cfg.game:
+            raise KtError(f"{path}: made for env.game {meta['game']!r}, the params have {env_cfg.game!r}")
+    with state_format(env_cfg).open_envs(env_cfg, 1, 0) as envs:
+        n_actions, obs_shape = envs.n_actions, tuple(envs.obs_shape)
+    arch = getattr(model, "arch", {})
+    if arch.get("n_actions") is not None and arch["n_actions"] != n_actions:
+        raise KtError(f"{path}: has {arch['n_actions']} actions, env.game {env_cfg.game!r} has {n_actions}")
+    size = arch.get("in_channels", arch.get("dim"))
+    if size is not None and size != obs_shape[0]:
+        raise KtError(f"{path}: takes states of size {size} in their first axis, env.game "
+                      f"{env_cfg.game!r} gives states of shape {obs_shape}")
+    return model
