@@ -171,8 +171,9 @@ def test_bad_input_one_line_nonzero_no_output(repo: Path):
     (repo / "models").mkdir()
     save_qnetwork(repo / "models/q4.pt", QNetwork(4, 0.25), {"game": "pong"})
     save_qnetwork(repo / "models/qb.pt", QNetwork(6, 0.25), {"game": "breakout"})
-    for model, message in (("models/q4.pt", "models/q4.pt: has 4 actions, env.game 'pong' has 6"),
-                           ("models/qb.pt", "models/qb.pt: made for env.game 'breakout', the params have 'pong'")):
+    refusals = (("models/q4.pt", "models/q4.pt: has 4 actions, env.game 'pong' has 6"),
+                ("models/qb.pt", "models/qb.pt: made for env.game 'breakout', the params have 'pong'"))
+    for model, message in refusals:
         out = run([sys.executable, "stages/evaluate.py", "--q-source", model, "--g-target", "models/g.pt",
                    "--metrics", "metrics/e.json"], repo, check=False)
         assert out.returncode == 2 and out.stderr.strip().splitlines()[-1] == f"error: {message}"

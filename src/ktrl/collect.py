@@ -12,6 +12,7 @@ import torch
 from ktrl.config import Params
 from ktrl.modelio import load_qnetwork
 from ktrl.play import Transitions, collect, epsilon_greedy, greedy_policy, random_policy
+from ktrl.progress import Progress
 from ktrl.state_format import check_model_fits, state_format
 
 Role = Literal["source", "target"]
@@ -38,7 +39,9 @@ def collect_memory(params: Params, role: Role, device: torch.device,
             epsilon, name = cfg.source_epsilon, "q_source_epsilon_greedy"
         else:
             policy, epsilon, name = random_policy(envs.n_actions, rng), 1.0, "uniform_random"
-        data, scores = collect(envs, policy, cfg.transitions)
+        progress = Progress(cfg.transitions, "transition", f"collect_{role}_memory")
+        data, scores = collect(envs, policy, cfg.transitions, progress)
+        progress.close()
         attrs = {"role": role, "env": asdict(params.env), "transform": transform, "policy": name,
                  "epsilon": epsilon, "seed": params.seed, "n_actions": envs.n_actions,
                  **fmt.memory_attrs(envs)}

@@ -371,7 +371,7 @@ def learn_correspondence(params: Params, q_net: nn.Module, env_model: nn.Module,
         search = sample_batch(mem_s, mem_t, cfg.search_batch, rng, device)
         state["search"] = search_angle(models, search, q, env_model, loss, cfg.angle_candidates, rng, noise)
     if progress:
-        log.start_bar()
+        log.start_bar("learn_correspondence")
     last_save = log.seconds
     for m in models.generators() + models.discriminators():
         m.train()

@@ -31,6 +31,7 @@ from ktrl.gan_networks import ResnetGenerator, init_weights
 from ktrl.modelio import load_module, save_module
 from ktrl.networks import to_unit
 from ktrl.play import Transitions
+from ktrl.progress import Progress
 
 _FORMAT = "ktrl.env_model/1"
 
@@ -186,6 +187,8 @@ def train_env_model(data: Transitions, n_actions: int, cfg: EnvModelSettings, de
     total = cfg.epochs * max(1, len(train_idx) // cfg.batch_size)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda i: 1.0 - i / max(1, total))
     history, start = resume_epochs(ckpt, model, opt, sched, rng)
+    per_epoch = sum(1 for b in _batches(train_idx, cfg.batch_size) if len(b) >= 2)
+    progress = Progress(cfg.epochs * per_epoch, "batch", "train_env_model", initial=start * per_epoch)
     for epoch in range(start, cfg.epochs):
         model.train()
         perm = rng.permutation(train_idx)
@@ -205,9 +208,12 @@ def train_env_model(data: Transitions, n_actions: int, cfg: EnvModelSettings, de
             opt.step()
             sched.step()
             running, count = running + float(loss.detach()) * len(b), count + len(b)
+            progress.update(1, epoch=epoch + 1, mse=running / count)
         val = evaluate_env_model(model, data, val_idx, rng)
         history.append({"epoch": epoch + 1, "train_mse": running / max(1, count), "val_l1": val["l1"]})
         save_epoch(ckpt, model, opt, sched, rng, history)
+        progress.update(0, val_l1=val["l1"])
+    progress.close()
     final = evaluate_env_model(model, data, val_idx, rng)
     zone, model.dead_zone = model.dead_zone, 0.0
     smooth = evaluate_env_model(model, data, val_idx, rng)

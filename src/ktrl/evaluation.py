@@ -23,6 +23,7 @@ from ktrl.checkpoint import Checkpointer
 from ktrl.config import Params, TargetConfig
 from ktrl.correspondence import transfer_policy
 from ktrl.play import Policy, epsilon_greedy, greedy_policy, play_games, random_policy
+from ktrl.progress import Progress
 from ktrl.state_format import state_format
 
 POLICIES = ("transfer", "random", "no_correspondence", "source")
@@ -42,12 +43,13 @@ def transfer_ratio(transfer: float, random: float, source: float) -> float:
     return (transfer - random) / gap if gap > 0 else float("nan")
 
 
-def _play(params: Params, target: TargetConfig | None, make_policy, seed: int) -> list[float]:
+def _play(params: Params, target: TargetConfig | None, make_policy, seed: int,
+          progress: Progress | None = None) -> list[float]:
     cfg = params.evaluate
     fmt = state_format(params.env)
     with fmt.open_envs(params.env, min(cfg.num_envs, cfg.games), seed, target) as envs:
         rng = np.random.default_rng(seed)
-        return play_games(envs, make_policy(envs.n_actions, rng), cfg.games)
+        return play_games(envs, make_policy(envs.n_actions, rng), cfg.games, progress)
 
 
 def evaluate_policies(params: Params, q_net: nn.Module, g_t: nn.Module, device: torch.device,
@@ -75,7 +77,9 @@ def evaluate_policies(params: Params, q_net: nn.Module, g_t: nn.Module, device: 
     for name in POLICIES:
         if name not in scores:
             task, make_policy = plays[name]
-            scores[name] = _play(params, task, make_policy, seed)
+            progress = Progress(params.evaluate.games, "game", f"evaluate {name}")
+            scores[name] = _play(params, task, make_policy, seed, progress)
+            progress.close()
             if ckpt is not None:
                 ckpt.save(scores)
     return scores

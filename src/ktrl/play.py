@@ -10,6 +10,7 @@ import numpy as np
 import torch
 
 from ktrl.envs import Envs, EpisodeTracker
+from ktrl.progress import Progress
 
 Policy = Callable[[np.ndarray], np.ndarray]
 """(N,*state) observations (frames (N,4,84,84) uint8, vectors (N,d) float32) -> (N,) int64 actions."""
@@ -42,7 +43,7 @@ def random_policy(n_actions: int, rng: np.random.Generator) -> Policy:
     return epsilon_greedy(lambda obs: np.zeros(len(obs), dtype=np.int64), 1.0, n_actions, rng)
 
 
-def play_games(envs: Envs, policy: Policy, games: int) -> list[float]:
+def play_games(envs: Envs, policy: Policy, games: int, progress: Progress | None = None) -> list[float]:
     """Play exactly `games` games and return their scores.
 
     Each environment plays a fixed quota of games decided before play, so that short games are
@@ -60,6 +61,8 @@ def play_games(envs: Envs, policy: Policy, games: int) -> list[float]:
         for i, ret, _ in tracker.update(step.reward, step.terminated | step.truncated):
             if played[i] < quota[i]:
                 scores.append(ret)
+                if progress is not None:
+                    progress.update(1, mean=f"{np.mean(scores):.1f}")
             played[i] += 1
     return scores
 
@@ -75,7 +78,8 @@ class Transitions(NamedTuple):
     truncated: np.ndarray  # (N,) bool
 
 
-def collect(envs: Envs, policy: Policy, n: int) -> tuple[Transitions, list[float]]:
+def collect(envs: Envs, policy: Policy, n: int, progress: Progress | None = None
+            ) -> tuple[Transitions, list[float]]:
     """Collect `n` transitions with the true next state at game ends; also return game scores."""
     obs = envs.reset()
     shape = (n, *obs.shape[1:])
@@ -96,5 +100,7 @@ def collect(envs: Envs, policy: Policy, n: int) -> tuple[Transitions, list[float
             next_obs[:k], step.terminated[:k], step.truncated[:k])
         filled += k
         scores += [ret for _, ret, _ in tracker.update(step.reward, done)]
+        if progress is not None:
+            progress.update(k, games=len(scores))
         obs = step.obs
     return out, scores

@@ -1,12 +1,13 @@
-"""What a training loop reports: a progress bar with steps/s and recent reward, and the learning
-curve written as plot data."""
+"""What a long loop reports: on a terminal a tqdm bar, in a log file plain lines with the rate and
+the time left; and a training loop's learning curve written as plot data."""
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from collections import deque
-from typing import Any
+from typing import Any, TextIO
 
 from tqdm import tqdm
 
@@ -14,6 +15,67 @@ from tqdm import tqdm
 def linear_schedule(start: float, end: float, duration: float, t: float) -> float:
     """start at t=0, end at t>=duration, linear in between."""
     return end + (start - end) * max(0.0, 1.0 - t / duration)
+
+
+def _clock(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "?"
+    m, sec = divmod(int(round(seconds)), 60)
+    h, m = divmod(m, 60)
+    return f"{h}h{m:02d}m{sec:02d}s" if h else f"{m}m{sec:02d}s"
+
+
+class Progress:
+    """Progress of `total` units of work. On a terminal: tqdm's bar. Elsewhere (a log file, a
+    pipe): one line every `interval` seconds and one at the end, each complete with its newline,
+
+        train_env_model: 1200/2810 batch (43%), 9.1 batch/s, 2m56s left, loss=0.0011
+    """
+
+    def __init__(self, total: int, unit: str = "step", desc: str = "", initial: int = 0,
+                 interval: float = 10.0, file: TextIO | None = None):
+        self.total, self.unit, self.desc, self.interval = total, unit, desc, interval
+        self.file = file if file is not None else sys.stderr
+        self.n = initial
+        self.postfix: dict[str, str] = {}
+        self._n0, self._t0 = initial, time.monotonic()
+        self._last_line = self._t0
+        self._printed = initial
+        isatty = getattr(self.file, "isatty", None)
+        self._bar = (tqdm(total=total, initial=initial, unit=unit, unit_scale=True, dynamic_ncols=True,
+                          mininterval=0.5, file=self.file, smoothing=0.1, desc=desc or None)
+                     if isatty is not None and isatty() else None)
+
+    def update(self, n: int = 1, **postfix: Any) -> None:
+        self.n += n
+        self.postfix.update({k: (f"{v:.3g}" if isinstance(v, float) else str(v)) for k, v in postfix.items()})
+        if self._bar is not None:
+            self._bar.update(n)
+            if postfix:
+                self._bar.set_postfix(self.postfix, refresh=False)
+            return
+        now = time.monotonic()
+        if now - self._last_line >= self.interval:
+            self._line(now)
+
+    def line(self) -> str:
+        elapsed = time.monotonic() - self._t0
+        rate = (self.n - self._n0) / elapsed if elapsed > 0 else 0.0
+        left = (self.total - self.n) / rate if rate > 0 else math.inf
+        pct = 100.0 * self.n / self.total if self.total else 100.0
+        text = (f"{self.desc + ': ' if self.desc else ''}{self.n}/{self.total} {self.unit} ({pct:.0f}%), "
+                f"{rate:.3g} {self.unit}/s, {_clock(left)} left")
+        return text + "".join(f", {k}={v}" for k, v in self.postfix.items())
+
+    def _line(self, now: float) -> None:
+        print(self.line(), file=self.file, flush=True)
+        self._last_line, self._printed = now, self.n
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+        elif self._printed != self.n:
+            self._line(time.monotonic())
 
 
 class LearningLog:
@@ -32,7 +94,7 @@ class LearningLog:
         self._prior_seconds = 0.0
         self._start = time.monotonic()
         self._next_point = curve_every
-        self._bar: tqdm | None = None
+        self._bar: Progress | None = None
 
     @property
     def seconds(self) -> float:
@@ -41,11 +103,8 @@ class LearningLog:
     def mean_recent(self) -> float:
         return sum(self.recent) / len(self.recent) if self.recent else float("nan")
 
-    def start_bar(self) -> None:
-        interactive = sys.stderr.isatty()
-        self._bar = tqdm(total=self.total_steps, initial=self.steps, unit="step", unit_scale=True,
-                         dynamic_ncols=True, mininterval=0.5 if interactive else 10.0,
-                         file=sys.stderr, smoothing=0.1)
+    def start_bar(self, desc: str = "") -> None:
+        self._bar = Progress(self.total_steps, "step", desc, initial=self.steps)
 
     def add_games(self, scores: list[float]) -> None:
         self.recent.extend(scores)
@@ -60,9 +119,8 @@ class LearningLog:
                                **{k: round(v, 4) for k, v in extra.items()}})
             self._next_point += self.curve_every
         if self._bar is not None:
-            self._bar.update(steps)
-            self._bar.set_postfix(reward=f"{self.mean_recent():.1f}", games=self.games,
-                                  **{k: f"{v:.3g}" for k, v in extra.items()}, refresh=False)
+            self._bar.update(steps, reward=f"{self.mean_recent():.1f}", games=self.games,
+                             **{k: f"{v:.3g}" for k, v in extra.items()})
 
     def close(self) -> None:
         if self._bar is not None:

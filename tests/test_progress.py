@@ -1,0 +1,51 @@
+import io
+
+from ktrl.progress import LearningLog, Progress
+
+
+def test_log_file_gets_whole_lines_with_rate_and_time_left():
+    out = io.StringIO()
+    p = Progress(40, "batch", "train_env_model", interval=0.0, file=out)
+    for _ in range(4):
+        p.update(10, loss=0.5)
+    p.close()
+    text = out.getvalue()
+    assert "\r" not in text
+    lines = text.splitlines()
+    assert len(lines) == 4 and text.endswith("\n")
+    assert lines[0].startswith("train_env_model: 10/40 batch (25%), ")
+    assert " batch/s, " in lines[0] and " left, loss=0.5" in lines[0]
+    assert lines[-1].startswith("train_env_model: 40/40 batch (100%), ") and "0m00s left" in lines[-1]
+
+
+def test_lines_are_spaced_by_the_interval_and_the_last_one_is_always_written():
+    out = io.StringIO()
+    p = Progress(1000, "step", interval=3600.0, file=out)
+    for _ in range(999):
+        p.update(1)
+    assert out.getvalue() == ""
+    p.update(1)
+    p.close()
+    lines = out.getvalue().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("1000/1000 step (100%), ")
+    p.close()
+    assert len(out.getvalue().splitlines()) == 1  # closing twice adds nothing
+
+
+def test_resumed_progress_counts_its_rate_from_the_resume():
+    out = io.StringIO()
+    p = Progress(100, "step", initial=60, interval=0.0, file=out)
+    p.update(20)
+    assert out.getvalue().startswith("80/100 step (80%), ")
+
+
+def test_learning_log_reports_reward_and_extras_in_its_lines(capsys):
+    log = LearningLog(total_steps=50, curve_every=25)
+    log.start_bar("stage")
+    log.add_games([1.0, 3.0])
+    log.advance(50, loss=0.25)
+    log.close()
+    err = capsys.readouterr().err
+    assert "\r" not in err
+    assert err.splitlines()[-1].startswith("stage: 50/50 step (100%)")
+    assert "reward=2.0" in err and "games=2" in err and "loss=0.25" in err
