@@ -54,6 +54,8 @@ def test_report_renders_figures_and_the_readme_table(tmp_path, monkeypatch):
                  "cartpole_correspondence_eval.png", "cartpole_finetune_curves.png"):
         with Image.open(m / "figures" / name) as im:
             assert im.size[0] > 400 and im.size[1] > 200
+    ablation = (m / "ablation.md").read_text().splitlines()
+    assert len(ablation) == 3 and ablation[2].startswith("| exp1 | identity | resnet | 1, 1, 1 | ")
     readme = (tmp_path / "README.md").read_text()
     assert "STALE" not in readme and readme.endswith("tail\n")
     table = readme.split(report.START)[1].split(report.END)[0]
@@ -93,3 +95,19 @@ def test_fine_tuning_metrics_count_only_when_made_from_the_commits_own_g_t(tmp_p
     assert report.finetune_is_its_own(tmp_path, own)
     assert not report.finetune_is_its_own(tmp_path, stale)
     assert not report.finetune_is_its_own(tmp_path, no_finetune)
+
+
+def test_ablation_table_names_every_other_param_and_keeps_failures():
+    rows = [{"name": "default (dvc repro)", "params": {"target.transform": "rot90"}},
+            {"name": "exp1-fw", "params": {
+                "lambda_cyc": 1, "lambda_q": 1, "lambda_m": 1, "target.transform": "identity",
+                "correspondence.generator": "resnet", "correspondence.steps": 1500,
+                "correspondence.framewise": True, "memory.source_epsilon": 1.0},
+             "correspondence": {"best_eval_reward": -21.0, "best_step": 250, "steps": 1500,
+                                "wall_seconds": 1800.0},
+             "evaluate": {"transfer_mean_reward": -21.0, "transfer_ci95": 0.0}},
+            {"name": "cartpole", "params": {"env.game": "CartPole-v1"}}]
+    lines = report.ablation_table(rows).splitlines()
+    assert len(lines) == 3
+    assert lines[2] == ("| exp1-fw | identity | resnet | 1, 1, 1 | framewise, source_epsilon=1.0 | 1500 "
+                        "| 1800 | -21.0 at 250 | -21.0 ± 0.0 |")

@@ -3,7 +3,8 @@
     python -m ktrl.report collect   snapshot every named DVC experiment (`dvc exp show --json`)
                                     into metrics/experiments/<name>.json, committed with git
     python -m ktrl.report           render metrics/figures/*.png and the results table, and write
-                                    the table into README.md between its result markers
+                                    the table into README.md between its result markers, and the
+                                    frame experiments' ablation table into metrics/ablation.md
 
 The figures: the learning curves of the three fine-tuning arms against games played (the paper's
 final figures), the evaluation reward during correspondence learning of the default run and of each
@@ -201,6 +202,35 @@ def results_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def _option(key: str, value: Any) -> str:
+    short = key.split(".")[-1]
+    return f"{short}={value}" if not isinstance(value, bool) else (short if value else f"no {short}")
+
+
+def ablation_table(rows: list[dict[str, Any]]) -> str:
+    """The frame-task experiments as an ablation: each row a named experiment, every param it sets
+    beyond the table's own columns, its updates, wall time, best eval and 30-game transfer."""
+    lines = ["| experiment | target | generator | lambdas (cyc, q, m) | other params | updates | wall s "
+             "| best eval (5 games) at step | transfer (30 games) ± 95% CI |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        p, c, e = r["params"], r.get("correspondence") or {}, r.get("evaluate") or {}
+        if is_vector(p) or r["name"].startswith("default"):
+            continue
+        others = ", ".join(_option(k, v) for k, v in sorted(p.items())
+                           if k not in PARAM_KEYS and v is not None)
+        transfer = (f"{_fmt(e.get('transfer_mean_reward'))} ± {_fmt(e.get('transfer_ci95'))}"
+                    if e else "–")
+        best = (f"{_fmt(c.get('best_eval_reward'))} at {_fmt(c.get('best_step'))}"
+                if c.get("best_eval_reward") is not None else "–")
+        lines.append("| " + " | ".join([
+            r["name"], str(p.get("target.transform")), str(p.get("correspondence.generator")),
+            f"{_fmt(p.get('lambda_cyc'), 0)}, {_fmt(p.get('lambda_q'), 0)}, {_fmt(p.get('lambda_m'), 0)}",
+            others or "–", _fmt(c.get("steps") or p.get("correspondence.steps")),
+            _fmt(c.get("wall_seconds"), 0), best, transfer]) + " |")
+    return "\n".join(lines)
+
+
 def finetune_table(f: dict[str, Any] | None = None, task: str = "rotated Pong") -> str:
     """The fine-tuning comparison: of the default run (metrics/finetune.json), or `f`."""
     if f is None:
@@ -333,6 +363,8 @@ def main(argv: list[str] | None = None) -> None:
                                                                f"(experiment {r['name']})")
         with atomic_path(METRICS / "results.md") as tmp:
             tmp.write_text(table + "\n")
+        with atomic_path(METRICS / "ablation.md") as tmp:
+            tmp.write_text(ablation_table(rows) + "\n")
         write_readme_table(table)
         print("\n".join(str(p) for p in paths + [METRICS / "results.md", README]))
     except KtError as e:
