@@ -1,5 +1,5 @@
 """The same seed gives the same metrics, stage for stage; another seed gives others. CPU, torch's
-default threads for this machine, the same package versions (README: Determinism)."""
+default threads for this machine, the same package versions (docs/reproduce.md: Determinism)."""
 
 from __future__ import annotations
 
