@@ -1,17 +1,52 @@
 # Code deps list the modules a stage's results depend on; pure plumbing (config parsing, CLI,
 # atomic writes) is left out so that adding a later stage's params does not retrain the agent.
 plots:
-  - metrics/plots/correspondence_losses.csv:
+  # One declaration per view; the plot files themselves are stage outputs (cache: false).
+  - source_curve:
       x: step
-      y: [gan, cyc, q, m, f, d]
-      title: "learn_correspondence: loss terms (unweighted)"
+      y:
+        metrics/plots/source_curve.csv: reward
+      title: "train_source: mean score of the last 20 training games"
+  - correspondence_eval:
+      x: step
+      y:
+        metrics/plots/correspondence_eval.csv: eval_reward
+      title: "learn_correspondence: mean score of Q_S(G_T(s)) on the target task"
+  # The loss terms differ by four orders of magnitude (GAN about 1, L_M about 1e-4): one view each.
+  - correspondence_adversarial:
+      x: step
+      y:
+        metrics/plots/correspondence_losses.csv: [gan, d]
+      title: "learn_correspondence: GAN term of the generators and discriminator loss"
+  - correspondence_cycle:
+      x: step
+      y:
+        metrics/plots/correspondence_losses.csv: cyc
+      title: "learn_correspondence: L_cyc (unweighted)"
+  - correspondence_q:
+      x: step
+      y:
+        metrics/plots/correspondence_losses.csv: q
+      title: "learn_correspondence: L_Q (unweighted)"
+  - correspondence_model:
+      x: step
+      y:
+        metrics/plots/correspondence_losses.csv: m
+      title: "learn_correspondence: L_M (unweighted)"
+  - correspondence_features:
+      x: step
+      y:
+        metrics/plots/correspondence_losses.csv: f
+      title: "learn_correspondence: L_F, Q_S's features (unweighted; 0 unless feature_weight > 0)"
   - finetune:
-      x: games
+      x: step
       y:
         metrics/plots/finetune_transfer.csv: reward
         metrics/plots/finetune_naive.csv: reward
         metrics/plots/finetune_scratch.csv: reward
-      title: "Target task: mean score of the last 20 games against games played"
+      title: "Target task: mean score of the last 20 games against agent steps"
+  - metrics/figures/env_model_strip.png
+  - metrics/figures/correspondence_strips
 
 stages:
   train_source:
@@ -41,15 +76,11 @@ stages:
       - source
     outs:
       - models/q_source.pt
+      - metrics/plots/source_curve.csv:
+          cache: false
     metrics:
       - metrics/source.json:
           cache: false
-    plots:
-      - metrics/plots/source_curve.csv:
-          cache: false
-          x: step
-          y: reward
-          title: "train_source: mean score of the last 20 training games"
 
   collect_source_memory:
     cmd: >-
@@ -127,11 +158,10 @@ stages:
       - env_model
     outs:
       - models/env_model.pt
+      - metrics/figures/env_model_strip.png:
+          cache: false
     metrics:
       - metrics/env_model.json:
-          cache: false
-    plots:
-      - metrics/figures/env_model_strip.png:
           cache: false
 
   learn_correspondence:
@@ -176,18 +206,14 @@ stages:
       - correspondence
     outs:
       - models/g_target.pt
-    metrics:
-      - metrics/correspondence.json:
-          cache: false
-    plots:
       - metrics/plots/correspondence_eval.csv:
           cache: false
-          x: step
-          y: eval_reward
-          title: "learn_correspondence: mean score of Q_S(G_T(s)) on the target task"
       - metrics/plots/correspondence_losses.csv:
           cache: false
       - metrics/figures/correspondence_strips:
+          cache: false
+    metrics:
+      - metrics/correspondence.json:
           cache: false
 
   evaluate:
@@ -255,11 +281,10 @@ stages:
       - finetune.lr_scale
     outs:
       - models/q_finetune_transfer.pt
+      - metrics/plots/finetune_transfer.csv:
+          cache: false
     metrics:
       - metrics/finetune_transfer.json:
-          cache: false
-    plots:
-      - metrics/plots/finetune_transfer.csv:
           cache: false
 
   finetune_naive:
@@ -296,11 +321,10 @@ stages:
       - finetune.lr_scale
     outs:
       - models/q_finetune_naive.pt
+      - metrics/plots/finetune_naive.csv:
+          cache: false
     metrics:
       - metrics/finetune_naive.json:
-          cache: false
-    plots:
-      - metrics/plots/finetune_naive.csv:
           cache: false
 
   finetune_scratch:
@@ -333,11 +357,10 @@ stages:
       - finetune.checkpoint_seconds
     outs:
       - models/q_finetune_scratch.pt
+      - metrics/plots/finetune_scratch.csv:
+          cache: false
     metrics:
       - metrics/finetune_scratch.json:
-          cache: false
-    plots:
-      - metrics/plots/finetune_scratch.csv:
           cache: false
 
   compare_finetune:

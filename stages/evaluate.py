@@ -32,7 +32,7 @@ def main(argv: list[str] | None = None) -> None:
            "evaluate": section_dict(params.evaluate)}
     ckpt = Checkpointer("evaluate", key, [args.q_source, args.g_target])
     scores = evaluate_policies(params, q_net, g_t, device, params.seed + 30_000, ckpt)
-    write_json(args.metrics, summarize(scores, params))
+    write_json(args.metrics, summarize(scores))
     ckpt.clear()
 
 

@@ -45,7 +45,10 @@ def main(argv: list[str] | None = None) -> None:
         tmp.mkdir()
         for step, image in out.strips:
             save_png(Path(tmp) / f"step_{step:06d}.png", image)
-    save_generator(args.model, out.best_g_t, out.metrics)
+    save_generator(args.model, out.best_g_t, {
+        "generator": params.correspondence.generator, "target_transform": params.target.transform,
+        "lambda_cyc": params.lambda_cyc, "lambda_q": params.lambda_q, "lambda_m": params.lambda_m,
+        **out.metrics})
     write_csv(args.eval_curve, out.eval_curve, list(out.eval_curve[0]))
     write_csv(args.loss_curve, out.loss_curve, list(out.loss_curve[0]))
     write_json(args.metrics, out.metrics)

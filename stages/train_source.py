@@ -27,7 +27,8 @@ def main(argv: list[str] | None = None) -> None:
     key = {"seed": params.seed, "env": section_dict(params.env), "source": section_dict(params.source)}
     ckpt = Checkpointer("train_source", key)
     outcome = train_source(params, device, ckpt)
-    save_qnetwork(args.model, outcome.net, {"game": params.env.game, **outcome.metrics})
+    save_qnetwork(args.model, outcome.net, {"game": params.env.game, "algo": params.source.algo,
+                                            "eval_epsilon": params.source.eval_epsilon, **outcome.metrics})
     write_csv(args.curve, outcome.curve, CURVE_COLUMNS)
     write_json(args.metrics, outcome.metrics)
     ckpt.clear()

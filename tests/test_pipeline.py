@@ -64,9 +64,9 @@ def test_repro_then_noop_then_lambda_experiment(repo: Path):
     first = run(["dvc", "repro"], repo)
     assert _ran(first.stdout) == STAGES
     source = read_json(repo / "metrics/source.json")
-    for key in ("eval_mean_reward", "eval_games", "env_steps", "wall_seconds", "algo"):
+    for key in ("eval_mean_reward", "eval_games", "env_steps", "wall_seconds"):
         assert key in source
-    assert source["eval_games"] == 20 and source["env_steps"] >= 1024 and source["algo"] == "pqn"
+    assert source["eval_games"] == 20 and source["env_steps"] >= 1024 and "algo" not in source
     src, src_attrs = read_memory(repo / "data/memories/source.zarr")
     tgt, tgt_attrs = read_memory(repo / "data/memories/target.zarr")
     assert len(src.action) == len(tgt.action) == 200

@@ -42,7 +42,7 @@ def test_cartpole_pipeline_transfers_through_a_signed_permutation(repo: Path):
     assert ev["no_correspondence_mean_reward"] < 0.5 * ev["source_mean_reward"]
 
     corr = read_json(repo / "metrics/correspondence.json")
-    assert corr["generator"] == "linear" and corr["composite_max_abs_error"] < 1.5
+    assert "generator" not in corr and corr["composite_max_abs_error"] < 1.5
     assert sorted(p.name for p in (repo / "metrics/figures/correspondence_strips").iterdir())
     ft = read_json(repo / "metrics/finetune.json")
     assert ft["first_window_reward_transfer"] > ft["first_window_reward_scratch"]

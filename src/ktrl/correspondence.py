@@ -423,14 +423,11 @@ def learn_correspondence(params: Params, q_net: nn.Module, env_model: nn.Module,
     best.load_state_dict(state["best_g_t"])
     best.eval()
     final = state["loss_curve"][-1]
-    metrics = {
-        "generator": cfg.generator,
-        "target_transform": params.target.transform,
-        "lambda_cyc": params.lambda_cyc, "lambda_q": params.lambda_q, "lambda_m": params.lambda_m,
+    metrics = {  # measurements only: the params are in params.yaml and dvc.lock
         "best_eval_reward": round(state["best"], 3),
         "best_step": state["best_step"],
         "final_eval_reward": state["eval_curve"][-1]["eval_reward"],
-        "steps": cfg.steps,
+        "steps": state["step"],
         "wall_seconds": round(log.seconds, 1),
         **{f"final_loss_{k}": final[k] for k in (*TERMS, "d")},
     }

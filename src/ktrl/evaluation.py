@@ -90,7 +90,7 @@ def _finite(x: float, digits: int) -> float | None:
     return round(x, digits) if math.isfinite(x) else None
 
 
-def summarize(scores: dict[str, list[float]], params: Params) -> dict[str, Any]:
+def summarize(scores: dict[str, list[float]]) -> dict[str, Any]:
     """metrics/evaluate.json."""
     out: dict[str, Any] = {}
     for name in POLICIES:
@@ -99,7 +99,5 @@ def summarize(scores: dict[str, list[float]], params: Params) -> dict[str, Any]:
         out[f"{name}_ci95"] = _finite(ci, 3)
     out["transfer_ratio"] = _finite(transfer_ratio(out["transfer_mean_reward"], out["random_mean_reward"],
                                                    out["source_mean_reward"]), 4)
-    out["games"] = params.evaluate.games
-    out["epsilon"] = params.evaluate.epsilon
-    out["target_transform"] = params.target.transform
+    out["games"] = len(scores["transfer"])
     return out

@@ -44,13 +44,10 @@ def train_source(params: Params, device: torch.device, ckpt: Checkpointer,
     scores = evaluate_q(result.net, params, cfg.eval_games, cfg.eval_epsilon, cfg.eval_envs,
                         params.seed + 10_000, device, bf16=cfg.bf16)
     wall = result.log.seconds
-    metrics = {
-        "algo": cfg.algo,
-        "game": params.env.game,
+    metrics = {  # measurements only: the params are in params.yaml and dvc.lock
         "eval_mean_reward": round(float(np.mean(scores)), 3),
         "eval_std_reward": round(float(np.std(scores)), 3),
         "eval_games": len(scores),
-        "eval_epsilon": cfg.eval_epsilon,
         "env_steps": result.log.steps,
         "train_games": result.log.games,
         "train_seconds": round(train_seconds, 1),
