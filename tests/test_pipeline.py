@@ -103,6 +103,18 @@ def test_repro_then_noop_then_lambda_experiment(repo: Path):
 
     run(["git", "add", "-A"], repo)
     run(["git", "commit", "-qm", "run"], repo)
+    # The artifacts travel through a DVC remote: a fresh clone pulls them and has nothing to run,
+    # and a lambda would rerun only the correspondence and what is downstream of it.
+    run(["dvc", "remote", "add", "-d", "shared", str(repo.parent / "dvc-remote")], repo)
+    run(["git", "commit", "-qm", "remote", ".dvc/config"], repo)
+    run(["dvc", "push", "-q"], repo)
+    clone = repo.parent / "clone"
+    run(["git", "clone", "-q", str(repo), str(clone)], repo.parent)
+    run(["dvc", "pull", "-q"], clone)
+    assert json.loads(run(["dvc", "status", "--json"], clone).stdout) == {}
+    _set_params(clone, {"lambda_q": 1})
+    assert _ran(run(["dvc", "repro", "--dry"], clone).stdout) in (LAMBDA_STAGES,
+                                                                  [*LAMBDA_STAGES, "compare_finetune"])
     # Two lambda values as experiments: the correspondence's figures differ, upstream ones do not.
     # (The ResNet generator: with one angle, Adam's normalised steps hide the lambdas for 6 steps.)
     resnet = ["-S", "correspondence.generator=resnet"]
