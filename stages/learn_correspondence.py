@@ -43,8 +43,14 @@ def main(argv: list[str] | None = None) -> None:
     out = learn_correspondence(params, q_net, env_model, mem_s, mem_t, device, ckpt, attrs_t=attrs_t)
     with atomic_path(args.strips) as tmp:
         tmp.mkdir()
+        evals = {e["step"]: e for e in out.eval_curve}
         for step, image in out.strips:
-            save_png(Path(tmp) / f"step_{step:06d}.png", image)
+            e = evals.get(step, {})
+            angle = f", angle {e['angle']:.2f} deg" if "angle" in e else ""
+            score = e.get("eval_reward", float("nan"))
+            title = (f"{params.correspondence.generator} G_T, update {step}: Q_S(G_T(s)) scores "
+                     f"{score:.1f} over {params.correspondence.eval_games} games{angle}")
+            save_png(Path(tmp) / f"step_{step:06d}.png", image, title=title, rows=fmt.mapping_rows)
     save_generator(args.model, out.best_g_t, {
         "generator": params.correspondence.generator, "target_transform": params.target.transform,
         "lambda_cyc": params.lambda_cyc, "lambda_q": params.lambda_q, "lambda_m": params.lambda_m,

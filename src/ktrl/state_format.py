@@ -38,6 +38,8 @@ class StateFormat(ABC):
 
     name: str
     picture_transitions: int  # transitions shown in the environment model's picture
+    env_model_rows: tuple[str, ...]  # the rows of `env_model_picture`, top to bottom
+    mapping_rows: tuple[str, ...]  # the rows of `mapping_picture`
 
     @abstractmethod
     def open_envs(self, env_cfg: EnvConfig, num_envs: int, seed: int,
@@ -103,6 +105,8 @@ class StateFormat(ABC):
 class Frames(StateFormat):
     name = "frames"
     picture_transitions = 6
+    env_model_rows = ("s_t", "true s_t+1", "F_S(s_t, a_t)", "|error| x4")
+    mapping_rows = ("target s", "G_T(s)")
 
     def open_envs(self, env_cfg, num_envs, seed, target=None):
         from ktrl.envs import AtariEnvs
@@ -139,14 +143,18 @@ class Frames(StateFormat):
         return train_env_model(data, n_actions, settings, device, seed, ckpt)
 
     def env_model_picture(self, model, data, idx, device):
-        """Rows: the newest frame of s_t, of the real s_t+1, of F_S's prediction."""
+        """Rows: the newest frame of s_t, of the real s_t+1, of F_S's prediction, and the absolute
+        difference of the last two, 4x brighter and inverted (white: no error)."""
         from ktrl.images import frames_grid
 
         with torch.no_grad():
             pred = model.new_frame(torch.from_numpy(data.obs[idx]).to(device),
                                    torch.from_numpy(data.action[idx]).to(device))
-        return frames_grid([data.obs[idx][:, -1], data.next_obs[idx][:, -1],
-                            (pred[:, 0].float().cpu().numpy() * 255).round().astype(np.uint8)])
+        true = data.next_obs[idx][:, -1]
+        pred = (pred[:, 0].float().cpu().numpy() * 255).round().astype(np.uint8)
+        error = np.abs(pred.astype(np.int16) - true.astype(np.int16))
+        return frames_grid([data.obs[idx][:, -1], true, pred,
+                            (255 - np.minimum(255, 4 * error)).astype(np.uint8)])
 
     def mapping_picture(self, mem_t, attrs_t, device):
         from ktrl.correspondence import frames_strip
@@ -159,6 +167,8 @@ class Frames(StateFormat):
 class Vectors(StateFormat):
     name = "vectors"
     picture_transitions = 48
+    env_model_rows = ("true change", "F_S's change")
+    mapping_rows = ()
 
     def open_envs(self, env_cfg, num_envs, seed, target=None):
         from ktrl.vector_envs import ClassicEnvs
