@@ -113,6 +113,10 @@ def correspondence_steps_per_second(params: Params, generator: str, seconds: flo
 
 
 # (label, generator, correspondence keys changed from the params) of each correspondence line.
+# The ResNet-family settings of the experiments exp1-fw and exp2-resnet-rotation-fw (docs/correspondence.md).
+TRANSFER_SETTINGS = {"framewise": True, "filters": 8, "downsampling": 0, "batch_size": 8, "disc_filters": 16,
+                     "feature_weight": 10.0, "cycle_quantize": True, "cycle_noise": 0.02,
+                     "cycle_change_weight": 10.0}
 CORRESPONDENCE_SETTINGS: list[tuple[str, str, dict]] = [
     ("rotation", "rotation", {}),
     ("resnet", "resnet", {}),
@@ -122,6 +126,8 @@ CORRESPONDENCE_SETTINGS: list[tuple[str, str, dict]] = [
     ("resnet_rotation, frame-wise", "resnet_rotation", {"framewise": True}),
     ("resnet, downsampling 0, quantised cycle", "resnet", {"downsampling": 0, "cycle_quantize": True,
                                                            "cycle_noise": 0.01}),
+    ("resnet, the transfer settings (*)", "resnet", TRANSFER_SETTINGS),
+    ("resnet_rotation, the transfer settings (*)", "resnet_rotation", TRANSFER_SETTINGS),
 ]
 
 
@@ -131,16 +137,35 @@ def cpu_bf16() -> str:
     return f"native ({native})" if native else "emulated (no amx_bf16 or avx512_bf16)"
 
 
+def correspondence_lines(params: Params, seconds: float) -> None:
+    c = params.correspondence
+    print(f"correspondence, batch {c.batch_size}, ResNet {c.filters}x{c.blocks}, "
+          f"PatchGAN {c.disc_filters}x{c.disc_layers} (updates/s, bf16 autocast | fp32):")
+    for label, generator, changes in CORRESPONDENCE_SETTINGS:
+        setting = dataclasses.replace(params, correspondence=dataclasses.replace(c, **changes))
+        rates = [correspondence_steps_per_second(
+            dataclasses.replace(setting, correspondence=dataclasses.replace(setting.correspondence, bf16=b)),
+            generator, seconds / 4) for b in (True, False)]
+        print(f"  {label:44s}: {rates[0]:6.2f} | {rates[1]:6.2f}")
+    print("  (*) frame-wise ResNet 8x3 at 84x84, batch 8, PatchGAN 16, feature_weight 10, quantised "
+          "cycle with noise 0.02, cycle_change_weight 10")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--params", default="params.yaml")
     parser.add_argument("--seconds", type=float, default=20.0, help="seconds per measurement")
+    parser.add_argument("--only", choices=["all", "correspondence"], default="all",
+                        help="correspondence: the correspondence learner's lines alone")
     args = parser.parse_args()
     params = load_params(args.params)
     torch.set_num_threads(os.cpu_count() or 1)
     cfg = params.source
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
           f"game {params.env.game}, network width {cfg.width}, bf16 {cfg.bf16}; CPU bf16 {cpu_bf16()}")
+    if args.only == "correspondence":
+        correspondence_lines(params, args.seconds)
+        return
     for n in sorted({1, cfg.pqn.num_envs}):
         rate = env_steps_per_second(params, n, args.seconds / 2)
         print(f"env only, {n:3d} envs, random actions : {rate:8.0f} agent steps/s")
@@ -156,15 +181,7 @@ def main() -> None:
           f"{learning_steps_per_second(params, 'pqn', args.seconds, through_g):8.0f} agent steps/s")
     print(f"dqn learning (1 env, update every {cfg.dqn.train_every})  : "
           f"{learning_steps_per_second(params, 'dqn', args.seconds):8.0f} agent steps/s")
-    c = params.correspondence
-    print(f"correspondence, batch {c.batch_size}, ResNet {c.filters}x{c.blocks}, "
-          f"PatchGAN {c.disc_filters}x{c.disc_layers} (updates/s, bf16 autocast | fp32):")
-    for label, generator, changes in CORRESPONDENCE_SETTINGS:
-        setting = dataclasses.replace(params, correspondence=dataclasses.replace(c, **changes))
-        rates = [correspondence_steps_per_second(
-            dataclasses.replace(setting, correspondence=dataclasses.replace(setting.correspondence, bf16=b)),
-            generator, args.seconds / 4) for b in (True, False)]
-        print(f"  {label:44s}: {rates[0]:6.2f} | {rates[1]:6.2f}")
+    correspondence_lines(params, args.seconds)
     vec = preset_params("cartpole", args.params)
     v, vc = vec.source, vec.correspondence
     print(f"vector states ({vec.env.game}, preset cartpole, MLP {v.mlp_hidden}x2):")
