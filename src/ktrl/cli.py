@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Callable
 
@@ -24,4 +25,9 @@ def run_stage(main: Callable[[list[str] | None], None], argv: list[str] | None =
         sys.exit(2)
     except KeyboardInterrupt:
         print("interrupted: the checkpoint kept so far resumes the next run", file=sys.stderr)
-        sys.exit(130)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        # At once: the checkpoint is on disk and every output is written atomically, while the
+        # teardown of emulator threads interrupted between sending actions and receiving the
+        # step can wait for ever.
+        os._exit(130)
