@@ -109,5 +109,5 @@ def test_ablation_table_names_every_other_param_and_keeps_failures():
             {"name": "cartpole", "params": {"env.game": "CartPole-v1"}}]
     lines = report.ablation_table(rows).splitlines()
     assert len(lines) == 3
-    assert lines[2] == ("| exp1-fw | identity | resnet | 1, 1, 1 | framewise, source_epsilon=1.0 | 1500 "
-                        "| 1800 | -21.0 at 250 | -21.0 ± 0.0 |")
+    assert lines[2] == ("| exp1-fw | identity | resnet | 1, 1, 1 | framewise, memory.source_epsilon=1.0 "
+                        "| 1500 | 1800 | -21.0 at 250 | -21.0 ± 0.0 |")

@@ -203,7 +203,7 @@ def results_table(rows: list[dict[str, Any]]) -> str:
 
 
 def _option(key: str, value: Any) -> str:
-    short = key.split(".")[-1]
+    short = key.removeprefix("correspondence.")
     return f"{short}={value}" if not isinstance(value, bool) else (short if value else f"no {short}")
 
 
