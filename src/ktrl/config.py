@@ -321,7 +321,8 @@ def read_yaml(path: str | Path) -> Any:
 
 
 @functools.cache
-def _ale_games() -> frozenset[str]:
+def ale_games() -> frozenset[str]:
+    """The ROM ids ale_py ships (read once)."""
     from ale_py import roms
 
     return frozenset(roms.get_all_rom_ids())
@@ -343,7 +344,7 @@ def canonical_game(game: str, where: str = "params.yaml: ") -> str:
     or a registered gymnasium id of another task (vector states, kept as written). Anything else
     is refused with the closest names."""
     ale = ale_name(game)
-    if ale in _ale_games():
+    if ale in ale_games():
         return ale
     if re.search(r"-v\d+$", game) and not game.startswith("ALE/"):
         import gymnasium as gym
@@ -353,7 +354,7 @@ def canonical_game(game: str, where: str = "params.yaml: ") -> str:
             return game
         except gym.error.Error:
             pass
-    close = difflib.get_close_matches(ale, sorted(_ale_games()), n=3)
+    close = difflib.get_close_matches(ale, sorted(ale_games()), n=3)
     hint = (f" (did you mean {', '.join(close)}?)" if close
             else " (an ALE ROM id such as pong, or a gymnasium id such as CartPole-v1)")
     raise ConfigError(f"{where}env.game: unknown game {game!r}{hint}")

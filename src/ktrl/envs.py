@@ -16,10 +16,9 @@ import difflib
 from typing import NamedTuple, Protocol
 
 import numpy as np
-from ale_py import roms
 from ale_py.vector_env import AtariVectorEnv
 
-from ktrl.config import TRANSFORMS, EnvConfig
+from ktrl.config import TRANSFORMS, EnvConfig, ale_games
 from ktrl.errors import KtError
 
 _INVERSE = {"identity": "identity", "rot90": "rot270", "rot180": "rot180", "rot270": "rot90",
@@ -55,7 +54,7 @@ def inverse_transform(name: str) -> str:
 
 def check_game(game: str) -> str:
     """Return `game` if ale_py ships its ROM, else raise a one-line error with close matches."""
-    known = roms.get_all_rom_ids()
+    known = sorted(ale_games())
     if game not in known:
         close = difflib.get_close_matches(game.lower(), known, n=3)
         hint = f" (did you mean {', '.join(close)}?)" if close else ""
