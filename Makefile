@@ -2,7 +2,7 @@
 # `make test` installs the test tools, then runs ruff and the test suite.
 PYTHON ?= python3
 
-.PHONY: install install-dev repro test bench report cartpole
+.PHONY: install install-dev repro test test-fast bench report cartpole
 
 install:
 	$(PYTHON) -m pip install -q -e .
@@ -17,11 +17,16 @@ test: install-dev
 	$(PYTHON) -m ruff check src stages tests
 	$(PYTHON) -m pytest -q tests
 
+test-fast: install-dev  # everything but the tests that run DVC stages in a copy of the repository
+	$(PYTHON) -m ruff check src stages tests
+	$(PYTHON) -m pytest -q -m "not slow" tests
+
 bench: install
 	$(PYTHON) -m ktrl.benchmark
 
-report: install
-	$(PYTHON) -m ktrl.report
+report: install  # the report stage, then its results table into README.md
+	DVC_NO_ANALYTICS=1 dvc repro report
+	$(PYTHON) -m ktrl.report readme
 
 cartpole: install  # the vector-state experiment as a named DVC experiment (about 2 minutes)
 	DVC_NO_ANALYTICS=1 dvc exp run -n cartpole $$($(PYTHON) -m ktrl.presets cartpole)

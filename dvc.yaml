@@ -382,3 +382,43 @@ stages:
     metrics:
       - metrics/finetune.json:
           cache: false
+
+  report:
+    cmd: >-
+      python stages/report.py
+      --q-source models/q_source.pt
+      --g-target models/g_target.pt
+    deps:
+      - stages/report.py
+      - src/ktrl/report.py
+      - src/ktrl/movie.py
+      - src/ktrl/images.py
+      - models/q_source.pt
+      - models/g_target.pt
+      - metrics/correspondence.json
+      - metrics/evaluate.json
+      - metrics/finetune.json
+      - metrics/plots/source_curve.csv
+      - metrics/plots/correspondence_eval.csv
+      - metrics/plots/finetune_transfer.csv
+      - metrics/plots/finetune_naive.csv
+      - metrics/plots/finetune_scratch.csv
+      - metrics/experiments
+    params:
+      - seed
+      - env
+      - target
+      - evaluate.epsilon
+      - lambda_cyc
+      - lambda_q
+      - lambda_m
+      - correspondence.generator
+      - correspondence.steps
+      - report
+    outs:
+      - metrics/figures/report:
+          cache: false
+      - metrics/results.md:
+          cache: false
+      - metrics/ablation.md:
+          cache: false

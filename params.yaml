@@ -122,3 +122,6 @@ finetune:
   threshold: -5.0       # mean score of the last 20 games: 16 points or more against the 21 of the opponent
   curve_every: 10000
   checkpoint_seconds: 60
+
+report:
+  movie_steps: 400      # the GIF of the transferred agent, metrics/figures/report/transfer.gif

@@ -41,6 +41,7 @@ def tiny_params() -> dict:
                                checkpoint_seconds=0.001)
     p["evaluate"].update(games=2, num_envs=2)
     p["finetune"].update(total_steps=512, curve_every=128, checkpoint_seconds=0.001)
+    p["report"].update(movie_steps=20)
     return p
 
 
@@ -76,3 +77,10 @@ def repo(tmp_path: Path) -> Path:
 
 def read_json(path: Path) -> dict:
     return json.loads(path.read_text())
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """A test that runs DVC stages in a copy of the repository is slow: `make test-fast` skips it."""
+    for item in items:
+        if "repo" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.slow)

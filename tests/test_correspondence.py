@@ -90,13 +90,17 @@ def test_each_term_reaches_g_t_and_a_zero_weight_removes_it(term):
     assert all(p.grad is None or float(p.grad.abs().sum()) == 0.0 for p in models.g_t.parameters())
 
 
-def test_angle_search_finds_the_inverse_of_an_unknown_quarter_turn():
+@pytest.mark.parametrize("lambdas", [{"cyc": 0.0, "q": 0.0, "m": 1.0}, {"cyc": 1.0, "q": 0.0, "m": 1.0}])
+@pytest.mark.parametrize("kind", ["rotation", "resnet_rotation"])
+def test_angle_search_finds_the_inverse_of_an_unknown_quarter_turn(kind, lambdas):
     """F predicts a fixed source-like image; the target sees it turned by rot90. Only the angle
-    that undoes the turn makes L_M small, and the search finds it from the data alone."""
+    that undoes the turn makes L_M small, and the search finds it from the data alone (with a
+    ResNet in front, scoring the rotation layer alone; the ResNet is back afterwards)."""
     from ktrl.correspondence import rotation_of, search_angle
     from ktrl.envs import apply_transform
 
-    models, opts, pools, batch, q_net, f, weights, cfg = _setup("rotation", {"cyc": 0.0, "q": 0.0, "m": 1.0})
+    models, opts, pools, batch, q_net, f, weights, cfg = _setup(kind, lambdas)
+    resnet = getattr(models.g_t, "resnet", None)
     torch.manual_seed(1)
     template = torch.nn.functional.avg_pool2d(torch.rand(1, 4, 84, 84), 9, 1, 4)
     turned = torch.from_numpy(apply_transform(template.numpy(), "rot90"))
@@ -115,6 +119,9 @@ def test_angle_search_finds_the_inverse_of_an_unknown_quarter_turn():
         if torch.allclose(undo(turned), template, atol=1e-4):
             matched.append(candidate)
     assert len(matched) == 1 and abs(found - matched[0]) <= 7.5
+    assert getattr(models.g_t, "resnet", None) is resnet
+    if lambdas["cyc"] > 0:  # and G_S's angle undoes G_T's
+        assert abs((rotation_of(models.g_s).degrees + found + 180) % 360 - 180) <= 7.5
 
 
 @pytest.mark.parametrize("kind", ["resnet", "resnet_rotation"])

@@ -19,13 +19,39 @@ def test_labels_add_a_title_band_and_a_row_margin_with_text():
     image = np.full((20, 30), 87, np.uint8)
     plain = labelled(image, scale=2)
     assert plain.size == (60, 40)
-    out = labelled(image, scale=2, title="update 200: 19.0", rows=("target s", "G_T(s)"))
+    out = labelled(image, scale=2, title="19.0", rows=("target s", "G_T(s)"))
     margin, band = out.width - 60, out.height - 40
     assert margin > 20 and band > 10
     px = np.asarray(out)
     assert (px[band:, margin:] == 87).all()  # the picture itself is untouched
     assert (px[:band, margin:] < 128).any()  # the title is drawn
     assert (px[band:band + 20, :margin] < 128).any() and (px[band + 20:, :margin] < 128).any()  # both rows
+
+
+def test_a_title_longer_than_the_picture_widens_it():
+    title = "resnet G_T, update 400: Q_S(G_T(s)) scores 20.0"
+    out = labelled(np.zeros((10, 10), np.uint8), scale=2, title=title)
+    px = np.asarray(out)
+    assert out.width > 200 and (px[:16, 150:] < 128).any()  # the end of the title is on the picture
+
+
+def test_the_heatmap_has_labels_values_and_a_colour_scale():
+    from ktrl.vector_figures import heatmap
+
+    m = np.eye(3)
+    m[0, 1] = -0.5
+    img = heatmap(m, cell=40)
+    assert img.dtype == np.uint8 and img.ndim == 3
+    left, top = 40, 6
+    cell = img[top + 45: top + 75, left + 45: left + 75]  # inside the (1, 1) cell: +1, red
+    assert (cell == [255, 0, 0]).all(axis=-1).mean() > 0.5
+    assert (cell < 100).all(axis=-1).any()  # its value, written in black
+    blue = img[top + 5: top + 35, left + 45: left + 75]  # (0, 1): -0.5, light blue
+    assert ((blue == [127, 127, 255]) | (blue == [128, 128, 255])).all(axis=-1).mean() > 0.5
+    assert (img[top:top + 120, :left] < 100).any()  # row labels
+    assert (img[top + 120:, left:left + 120] < 100).any()  # column labels
+    bar = img[top:top + 120, left + 120 + 12: left + 120 + 26]
+    assert tuple(bar[0, 0]) == (255, 0, 0) and tuple(bar[-1, 0]) == (0, 0, 255)  # the scale, +1 to -1
 
 
 def test_save_png_writes_the_labelled_picture(tmp_path):

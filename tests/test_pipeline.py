@@ -12,16 +12,18 @@ from pathlib import Path
 
 import yaml
 from conftest import read_json, run
+from PIL import Image
 
 from ktrl.memory import read_memory
 from ktrl.presets import apply
 
 STAGES = ["train_source", "collect_source_memory", "collect_target_memory", "train_env_model",
           "learn_correspondence", "evaluate", "finetune_transfer", "finetune_naive", "finetune_scratch",
-          "compare_finetune"]
+          "compare_finetune", "report"]
 # What a lambda changes: the correspondence and what is downstream of it, never the baselines.
 # (compare_finetune reruns only when the transfer curve changed: at tiny sizes no game ends.)
 LAMBDA_STAGES = ["learn_correspondence", "evaluate", "finetune_transfer"]
+LAMBDA_RUNS = ([*LAMBDA_STAGES, "report"], [*LAMBDA_STAGES, "compare_finetune", "report"])
 
 
 def _set_params(repo: Path, overrides: dict) -> None:
@@ -97,6 +99,16 @@ def test_repro_then_noop_then_lambda_experiment(repo: Path):
         assert key in comparison
     for arm in ("transfer", "naive", "scratch"):
         assert read_json(repo / f"metrics/finetune_{arm}.json")["env_steps"] == 512
+    # The report stage: figures, tables and a GIF of the transferred agent, and each stage's log.
+    figures = repo / "metrics/figures/report"
+    assert {"finetune_curves.png", "correspondence_eval.png", "source_curve.png",
+            "transfer.gif"} <= {p.name for p in figures.iterdir()}
+    with Image.open(figures / "transfer.gif") as gif:
+        assert gif.n_frames >= 2
+    assert "| default (dvc repro) | pong | rot90 |" in (repo / "metrics/results.md").read_text()
+    for stage in ("train_source", "collect_source_memory", "evaluate", "report"):
+        log = (repo / "metrics/logs" / f"{stage}.log").read_bytes()
+        assert log.startswith(b"== ") and b"\r" not in log
 
     second = run(["dvc", "repro"], repo)
     assert _ran(second.stdout) == []
@@ -119,11 +131,11 @@ def test_repro_then_noop_then_lambda_experiment(repo: Path):
     # (The ResNet generator: with one angle, Adam's normalised steps hide the lambdas for 6 steps.)
     resnet = ["-S", "correspondence.generator=resnet"]
     exp_a = run(["dvc", "exp", "run", "-n", "q1", "-S", "lambda_q=1", *resnet], repo)
-    assert _ran(exp_a.stdout) in (LAMBDA_STAGES, [*LAMBDA_STAGES, "compare_finetune"])
+    assert _ran(exp_a.stdout) in LAMBDA_RUNS
     run(["git", "checkout", "--", "params.yaml", "dvc.lock", "metrics"], repo)
     run(["dvc", "checkout", "-q"], repo)
     exp_b = run(["dvc", "exp", "run", "-n", "m0", "-S", "lambda_m=0", *resnet], repo)
-    assert _ran(exp_b.stdout) in (LAMBDA_STAGES, [*LAMBDA_STAGES, "compare_finetune"])
+    assert _ran(exp_b.stdout) in LAMBDA_RUNS
     shown = json.loads(run(["dvc", "exp", "show", "--json"], repo).stdout)
     exps = {e["name"]: e["data"]["metrics"] for row in shown for e in row.get("experiments") or []
             for e in e.get("revs", [])}
@@ -139,7 +151,7 @@ def test_repro_then_noop_then_lambda_experiment(repo: Path):
     third = run(["dvc", "repro"], repo)
     rerun = ["train_source", "collect_source_memory", "train_env_model", "learn_correspondence",
              "evaluate", "finetune_transfer", "finetune_naive", "finetune_scratch"]
-    assert _ran(third.stdout) in (rerun, [*rerun, "compare_finetune"])
+    assert _ran(third.stdout) in ([*rerun, "report"], [*rerun, "compare_finetune", "report"])
 
 
 def test_killed_training_resumes_from_its_checkpoint(repo: Path):

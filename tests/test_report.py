@@ -52,7 +52,7 @@ def test_report_renders_figures_and_the_readme_table(tmp_path, monkeypatch):
     report.main([])
     for name in ("finetune_curves.png", "correspondence_eval.png", "source_curve.png",
                  "cartpole_correspondence_eval.png", "cartpole_finetune_curves.png"):
-        with Image.open(m / "figures" / name) as im:
+        with Image.open(m / "figures" / "report" / name) as im:
             assert im.size[0] > 400 and im.size[1] > 200
     ablation = (m / "ablation.md").read_text().splitlines()
     assert len(ablation) == 3 and ablation[2].startswith("| exp1 | identity | resnet | 1, 1, 1 | ")

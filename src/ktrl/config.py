@@ -225,6 +225,14 @@ class FinetuneConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class ReportConfig:
+    """Stage report: the figures, the tables and the GIF of the transferred agent."""
+
+    movie_steps: int = field("agent steps of the GIF of Q_S∘G_T playing the target task (0: none; "
+                             "frame tasks only)", ge=0)
+
+
+@dataclasses.dataclass(frozen=True)
 class Params:
     """Every key of params.yaml."""
 
@@ -241,6 +249,7 @@ class Params:
     correspondence: CorrespondenceConfig = field("stage learn_correspondence")
     evaluate: EvaluateConfig = field("stage evaluate")
     finetune: FinetuneConfig = field("the finetune_* stages")
+    report: ReportConfig = field("stage report")
 
 
 def _type_name(tp: Any) -> str:

@@ -34,7 +34,8 @@ def labelled(image: np.ndarray, scale: int = 3, title: str = "", rows: Sequence[
     draw = ImageDraw.Draw(img)
     margin = (max(int(draw.textlength(r)) for r in rows) + 8) if rows else 0
     band = LINE + 6 if title else 0
-    out = Image.new("RGB", (img.width + margin, img.height + band), "white")
+    width = max(img.width + margin, int(draw.textlength(title)) + margin + 6 if title else 0)
+    out = Image.new("RGB", (width, img.height + band), "white")
     out.paste(img, (margin, band))
     draw = ImageDraw.Draw(out)
     if title:

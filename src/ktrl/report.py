@@ -1,14 +1,19 @@
-"""The report: PNG figures and the README's results table, from metrics/ and the plot data.
+"""The report: PNG figures and the results tables, from metrics/ and the plot data.
 
+    dvc repro report                the stage (stages/report.py): `render` and the GIF of the
+                                    transferred agent, rerun whenever a metric or a model changed
+    python -m ktrl.report render    metrics/figures/report/*.png, the results table in
+                                    metrics/results.md and the frame experiments' ablation table
+                                    in metrics/ablation.md
+    python -m ktrl.report readme    metrics/results.md into README.md, between its result markers
+    python -m ktrl.report           render, then readme
     python -m ktrl.report collect   snapshot every named DVC experiment (`dvc exp show --json`)
                                     into metrics/experiments/<name>.json, committed with git
-    python -m ktrl.report           render metrics/figures/*.png and the results table, and write
-                                    the table into README.md between its result markers, and the
-                                    frame experiments' ablation table into metrics/ablation.md
 
-The figures: the learning curves of the three fine-tuning arms against games played (the paper's
-final figures), the evaluation reward during correspondence learning of the default run and of each
-experiment, the source agent's learning curve, and the last correspondence strip.
+The figures: the learning curves of the three fine-tuning arms against agent steps, with the
+threshold of steps_to_threshold (the paper's final figures), the evaluation reward during
+correspondence learning of the default run and of each experiment, the source agent's learning
+curve, and the last correspondence strip.
 """
 
 from __future__ import annotations
@@ -28,7 +33,9 @@ from ktrl.io import atomic_path, write_json
 
 METRICS = Path("metrics")
 EXPERIMENTS = METRICS / "experiments"
-FIGURES = METRICS / "figures"
+FIGURES = METRICS / "figures" / "report"  # the stage's output
+EXPERIMENT_FIGURES = METRICS / "figures" / "experiments"  # written by collect, committed with git
+RESULTS, ABLATION = METRICS / "results.md", METRICS / "ablation.md"
 README = Path("README.md")
 START, END = "<!-- results:start -->", "<!-- results:end -->"
 PARAM_KEYS = ("env.game", "lambda_cyc", "lambda_q", "lambda_m", "target.transform",
@@ -130,7 +137,7 @@ def collect_experiments(root: Path = Path("."), rev: str | None = None) -> list[
                     png = subprocess.run(["git", "show", f"{rev['rev']}:{STRIPS}/step_{best:06d}.png"],
                                          cwd=root, capture_output=True).stdout
                     if png:
-                        with atomic_path(root / FIGURES / "experiments" / f"{name}_best_g_t.png") as tmp:
+                        with atomic_path(root / EXPERIMENT_FIGURES / f"{name}_best_g_t.png") as tmp:
                             tmp.write_bytes(png)
                 names.append(name)
     return names
@@ -261,16 +268,23 @@ def _save(fig, name: str) -> Path:
 
 
 def _finetune_figure(plt, arms: dict[str, list[dict[str, float]]], ylim: tuple[float, float], title: str,
-                     name: str, x: str = "games") -> Path:
-    """The three fine-tuning arms against games played (x="games") or agent steps (x="step")."""
+                     name: str, summary: dict[str, Any] | None = None) -> Path:
+    """The three fine-tuning arms against agent steps, the metric's axis: with `summary` (the
+    finetune.json), the threshold as a dashed line and each arm's first step at it as a dot."""
     fig, ax = plt.subplots(figsize=(7, 4))
     for arm, label, color in ARMS:
         pts = arms.get(arm) or []
-        ax.plot([p[x] for p in pts], [p["reward"] for p in pts], label=label, color=color)
-    ax.set(xlabel="games played" if x == "games" else "agent steps", ylabel="mean score of the last 20 games",
-           ylim=ylim, title=title)
+        ax.plot([p["step"] for p in pts], [p["reward"] for p in pts], label=label, color=color)
+        reached = (summary or {}).get(f"steps_to_threshold_{arm}")
+        if reached is not None:
+            ax.plot([reached], [summary["threshold"]], "o", color=color, markersize=6)
+    if summary and "threshold" in summary:
+        ax.axhline(summary["threshold"], color="black", linestyle="--", linewidth=1,
+                   label=f"threshold {summary['threshold']:g} (dots: first step at it)")
+    window = (summary or {}).get("window_games", 20)
+    ax.set(xlabel="agent steps", ylabel=f"mean score of the last {window} games", ylim=ylim, title=title)
     ax.grid(alpha=0.3)
-    ax.legend(loc="best")
+    ax.legend(loc="best", fontsize=8)
     path = _save(fig, name)
     plt.close(fig)
     return path
@@ -285,7 +299,10 @@ def render_figures(rows: list[dict[str, Any]]) -> list[Path]:
     out = []
     arms = {arm: read_csv(METRICS / f"plots/finetune_{arm}.csv") for arm, _, _ in ARMS}
     if any(arms.values()):
-        out.append(_finetune_figure(plt, arms, (-21.5, 21.5), "Learning rotated Pong", "finetune_curves.png"))
+        summary_path = METRICS / "finetune.json"
+        summary = json.loads(summary_path.read_text()) if summary_path.is_file() else None
+        out.append(_finetune_figure(plt, arms, (-21.5, 21.5), "Learning rotated Pong", "finetune_curves.png",
+                                    summary))
     frame_rows = [r for r in rows if not is_vector(r["params"])]
     vector_rows = [r for r in rows if is_vector(r["params"])]
     for r in vector_rows:
@@ -295,7 +312,7 @@ def render_figures(rows: list[dict[str, Any]]) -> list[Path]:
             out.append(_finetune_figure(plt, curves, (0, 520), f"{r['name']}: learning "
                                         f"{r['params'].get('env.game')} through a "
                                         f"{r['params'].get('target.transform')}",
-                                        f"{r['name']}_finetune_curves.png", x="step"))
+                                        f"{r['name']}_finetune_curves.png", r.get("finetune")))
         pts = [{k: float(v) for k, v in p.items()} for p in r.get("eval_curve") or []]
         if pts:
             fig, ax = plt.subplots(figsize=(7, 3.5))
@@ -342,10 +359,35 @@ def write_readme_table(text: str, readme: Path = README) -> None:
         tmp.write_text(f"{head}{START}\n{text}\n{END}{tail}")
 
 
+def render() -> list[Path]:
+    """The figures, metrics/results.md and metrics/ablation.md; the paths written."""
+    rows = load_rows()
+    paths = render_figures(rows)
+    table = results_table(rows) + "\n\n" + finetune_table()
+    for r in rows:
+        if is_vector(r["params"]) and r.get("finetune"):
+            table += "\n\n" + finetune_table(r["finetune"], f"{r['params'].get('env.game')} through a "
+                                                           f"{r['params'].get('target.transform')} "
+                                                           f"(experiment {r['name']})")
+    with atomic_path(RESULTS) as tmp:
+        tmp.write_text(table + "\n")
+    with atomic_path(ABLATION) as tmp:
+        tmp.write_text(ablation_table(rows) + "\n")
+    return [*paths, RESULTS, ABLATION]
+
+
+def write_readme(results: Path = RESULTS, readme: Path = README) -> Path:
+    """The results table of metrics/results.md into README.md."""
+    if not results.is_file():
+        raise KtError(f"{results}: not found (run `dvc repro report` or `python -m ktrl.report render`)")
+    write_readme_table(results.read_text().rstrip("\n"), readme)
+    return readme
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("command", nargs="?", choices=["render", "collect"], default="render")
+    parser.add_argument("command", nargs="?", choices=["all", "render", "readme", "collect"], default="all")
     parser.add_argument("--rev", help="collect: the experiments based on this commit (default HEAD)")
     args = parser.parse_args(argv)
     try:
@@ -353,20 +395,10 @@ def main(argv: list[str] | None = None) -> None:
             names = collect_experiments(rev=args.rev)
             print(f"collected {len(names)} experiments: {', '.join(names)}")
             return
-        rows = load_rows()
-        paths = render_figures(rows)
-        table = results_table(rows) + "\n\n" + finetune_table()
-        for r in rows:
-            if is_vector(r["params"]) and r.get("finetune"):
-                table += "\n\n" + finetune_table(r["finetune"], f"{r['params'].get('env.game')} through a "
-                                                               f"{r['params'].get('target.transform')} "
-                                                               f"(experiment {r['name']})")
-        with atomic_path(METRICS / "results.md") as tmp:
-            tmp.write_text(table + "\n")
-        with atomic_path(METRICS / "ablation.md") as tmp:
-            tmp.write_text(ablation_table(rows) + "\n")
-        write_readme_table(table)
-        print("\n".join(str(p) for p in paths + [METRICS / "results.md", README]))
+        paths = render() if args.command in ("all", "render") else []
+        if args.command in ("all", "readme"):
+            paths.append(write_readme())
+        print("\n".join(str(p) for p in paths))
     except KtError as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)

@@ -40,6 +40,7 @@ class StateFormat(ABC):
     picture_transitions: int  # transitions shown in the environment model's picture
     env_model_rows: tuple[str, ...]  # the rows of `env_model_picture`, top to bottom
     mapping_rows: tuple[str, ...]  # the rows of `mapping_picture`
+    mapping_scale: int  # its upscaling in the saved PNG (a labelled picture is drawn at full size)
 
     @abstractmethod
     def open_envs(self, env_cfg: EnvConfig, num_envs: int, seed: int,
@@ -107,6 +108,7 @@ class Frames(StateFormat):
     picture_transitions = 6
     env_model_rows = ("s_t", "true s_t+1", "F_S(s_t, a_t)", "|error| x4")
     mapping_rows = ("target s", "G_T(s)")
+    mapping_scale = 3
 
     def open_envs(self, env_cfg, num_envs, seed, target=None):
         from ktrl.envs import AtariEnvs
@@ -169,6 +171,7 @@ class Vectors(StateFormat):
     picture_transitions = 48
     env_model_rows = ("true change", "F_S's change")
     mapping_rows = ()
+    mapping_scale = 1
 
     def open_envs(self, env_cfg, num_envs, seed, target=None):
         from ktrl.vector_envs import ClassicEnvs

@@ -6,8 +6,8 @@ the map itself: G_T composed with the target map T, fitted as an affine map of t
 is the identity (M = I, c = 0) exactly when G_T undoes T. M is reported in standard units of each
 dimension (M_ij * std_j / std_i over the sample), so that an entry says how much of dimension j's
 typical variation leaks into dimension i, whatever the dimensions' scales. The heatmap shows that
-M, +1 red, 0 white, -1 blue, one cell per pair of dimensions (row i: output dimension, column j:
-true state dimension).
+M, +1 red, 0 white, -1 blue, one labelled cell per pair of dimensions (row i: output dimension,
+column j: true state dimension), with its colour scale.
 """
 
 from __future__ import annotations
@@ -36,16 +36,42 @@ def composite_map(g_t: nn.Module, obs_t: np.ndarray, target_map: VectorMap,
     return coef[:-1].T * std[None, :] / std[:, None], coef[-1] / std, float(np.sqrt((residual ** 2).mean()))
 
 
-def heatmap(matrix: np.ndarray, cell: int = 16) -> np.ndarray:
-    """(d,d) values -> (d*cell, d*cell, 3) uint8 RGB image: +1 red, 0 white, -1 blue, values
-    beyond clipped; grey grid lines. The identity is a red diagonal on white."""
-    v = np.clip(matrix, -1.0, 1.0)
+def _colour(v: np.ndarray) -> np.ndarray:
+    """values in [-1, 1] -> uint8 RGB: +1 red, 0 white, -1 blue."""
+    v = np.clip(v, -1.0, 1.0)
     pos, neg = np.clip(v, 0, 1), np.clip(-v, 0, 1)
-    rgb = np.stack([1 - neg, 1 - pos - neg, 1 - pos], -1)  # red keeps R, blue keeps B
-    img = np.kron(np.round(rgb * 255).astype(np.uint8), np.ones((cell, cell, 1), np.uint8))
-    img[::cell, :] = 160
-    img[:, ::cell] = 160
-    return img
+    return np.round(np.stack([1 - neg, 1 - pos - neg, 1 - pos], -1) * 255).astype(np.uint8)
+
+
+def heatmap(matrix: np.ndarray, cell: int = 40) -> np.ndarray:
+    """(d,d) values -> uint8 RGB picture: one cell per entry coloured +1 red, 0 white, -1 blue
+    (values beyond clipped) with its value written in it, row i labelled out_i (G_T's output
+    dimension) on the left, column j labelled s_j (the true state's dimension) below, and a colour
+    scale on the right. The identity is a red diagonal of 1.00 on white."""
+    from PIL import Image, ImageDraw
+
+    d = len(matrix)
+    left, top, bottom, bar, right = 40, 6, 34, 14, 40
+    grid = np.kron(_colour(matrix), np.ones((cell, cell, 1), np.uint8))
+    grid[::cell, :] = 160
+    grid[:, ::cell] = 160
+    width = left + d * cell + 12 + bar + right
+    img = Image.new("RGB", (width, top + d * cell + bottom), "white")
+    img.paste(Image.fromarray(grid), (left, top))
+    draw = ImageDraw.Draw(img)
+    for i in range(d):
+        draw.text((4, top + i * cell + cell // 2 - 6), f"out_{i}", fill="black")
+        draw.text((left + i * cell + cell // 2 - 9, top + d * cell + 3), f"s_{i}", fill="black")
+        for j in range(d):
+            draw.text((left + j * cell + 5, top + i * cell + cell // 2 - 6), f"{matrix[i, j]:+.2f}",
+                      fill="black")
+    draw.text((left, top + d * cell + 18), "rows: G_T(T(s)); columns: true s", fill="black")
+    x0, h = left + d * cell + 12, d * cell
+    scale = _colour(np.linspace(1.0, -1.0, h))[:, None, :].repeat(bar, 1)
+    img.paste(Image.fromarray(scale), (x0, top))
+    for value, y in ((1, 0), (0, h // 2), (-1, h - 1)):
+        draw.text((x0 + bar + 4, top + y - 6), f"{value:+d}" if value else "0", fill="black")
+    return np.asarray(img)
 
 
 def mapping_sample(obs_t: np.ndarray, n: int = 512) -> np.ndarray:

@@ -1,0 +1,106 @@
+"""A short GIF of the transferred agent at play: each target frame it saw beside G_T of it, the
+policy argmax_a Q_S(G_T(s), a) on the target task, with the score so far.
+
+    python -m ktrl.movie                 metrics/figures/report/transfer.gif from params.yaml,
+                                         models/q_source.pt and models/g_target.pt
+
+The report writes the same file; this command is for a G_T of one's own (--g-target).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from ktrl.config import Params
+from ktrl.envs import EpisodeTracker
+from ktrl.images import frames_grid, labelled
+from ktrl.io import atomic_path
+from ktrl.networks import to_unit
+
+MOVIE = Path("metrics/figures/report/transfer.gif")
+
+
+def record_transfer(params: Params, q_net: nn.Module, g_t: nn.Module, device: torch.device, steps: int,
+                    seed: int) -> tuple[list[np.ndarray], list[str]]:
+    """Play one game of the target task (at most `steps` agent steps) with evaluate's epsilon.
+    Returns one picture per step, the newest target frame (left) beside G_T of it (right), and
+    the score after that step."""
+    from ktrl.state_format import state_format
+
+    fmt = state_format(params.env)
+    if fmt.name != "frames":
+        raise ValueError("the movie shows frames: this params file has vector states")
+    q_net.eval()
+    g_t.eval()
+    rng = np.random.default_rng(seed)
+    pictures, scores = [], []
+    points = [0, 0]  # the agent's, the opponent's
+    with fmt.open_envs(params.env, 1, seed, params.target) as envs:
+        obs = envs.reset()
+        tracker = EpisodeTracker(1)
+        for _ in range(steps):
+            with torch.no_grad():
+                mapped = g_t(to_unit(torch.from_numpy(obs).to(device)))
+                action = q_net(mapped).argmax(1).cpu().numpy()
+            if rng.random() < params.evaluate.epsilon:
+                action = rng.integers(0, envs.n_actions, 1)
+            seen = obs[0, -1]
+            made = (mapped[0, -1].float().clamp(0, 1) * 255).round().byte().cpu().numpy()
+            step = envs.step(action.astype(np.int64))
+            reward = float(step.reward[0])
+            points[0] += reward > 0
+            points[1] += reward < 0
+            pictures.append(frames_grid([np.stack([seen, made])]))
+            scores.append(f"agent {points[0]} : {points[1]} opponent")
+            if tracker.update(step.reward, step.terminated | step.truncated):
+                break
+            obs = step.obs
+    return pictures, scores
+
+
+def save_gif(path: str | Path, pictures: list[np.ndarray], captions: list[str], title: str,
+             scale: int = 2, every: int = 2, frame_ms: int = 133) -> Path:
+    """Every `every`-th picture, upscaled and captioned, as a looping GIF (atomically)."""
+    images = [labelled(p, scale, f"{title}  |  {c}").convert("L")
+              for p, c in zip(pictures[::every], captions[::every], strict=True)]
+    with atomic_path(path) as tmp:
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=frame_ms, loop=0)
+    return Path(path)
+
+
+def write_movie(params: Params, q_source: str | Path, g_target: str | Path, path: str | Path = MOVIE,
+                steps: int = 600, device: str = "cpu") -> Path:
+    """The GIF of Q_S∘G_T playing params' target task."""
+    from ktrl.correspondence import load_generator
+    from ktrl.modelio import load_qnetwork
+
+    dev = torch.device(device)
+    q_net, _ = load_qnetwork(q_source, dev)
+    g_t = load_generator(g_target, dev)
+    pictures, scores = record_transfer(params, q_net, g_t, dev, steps, params.seed + 40_000)
+    title = f"{params.target.transform} {params.env.game}: target s | G_T(s)"
+    return save_gif(path, pictures, scores, title)
+
+
+def main(argv: list[str] | None = None) -> None:
+    from ktrl.cli import run_stage, stage_parser
+    from ktrl.config import load_params
+
+    def run(args_: list[str] | None) -> None:
+        parser = stage_parser(__doc__)
+        parser.add_argument("--q-source", default="models/q_source.pt")
+        parser.add_argument("--g-target", default="models/g_target.pt")
+        parser.add_argument("--out", default=str(MOVIE))
+        parser.add_argument("--steps", type=int, default=600, help="agent steps at most (one game)")
+        args = parser.parse_args(args_)
+        print(write_movie(load_params(args.params), args.q_source, args.g_target, args.out, args.steps))
+
+    run_stage(run, argv, log_dir=None)
+
+
+if __name__ == "__main__":
+    main()
