@@ -181,6 +181,7 @@ stages:
       - src/ktrl/correspondence.py
       - src/ktrl/gan_losses.py
       - src/ktrl/gan_networks.py
+      - src/ktrl/frame_cache.py
       - src/ktrl/image_pool.py
       - src/ktrl/env_model.py
       - src/ktrl/networks.py
@@ -227,6 +228,7 @@ stages:
       - src/ktrl/evaluation.py
       - src/ktrl/correspondence.py
       - src/ktrl/gan_networks.py
+      - src/ktrl/frame_cache.py
       - src/ktrl/networks.py
       - src/ktrl/envs.py
       - src/ktrl/play.py
@@ -266,6 +268,7 @@ stages:
       - src/ktrl/vector_networks.py
       - src/ktrl/progress.py
       - src/ktrl/gan_networks.py
+      - src/ktrl/frame_cache.py
       - models/q_source.pt
       - models/g_target.pt
     params:

@@ -23,6 +23,7 @@ from torch import nn
 
 from ktrl.checkpoint import Checkpointer, saved_on_interrupt
 from ktrl.config import CorrespondenceConfig, Params
+from ktrl.frame_cache import FrameCache
 from ktrl.gan_losses import (
     GanMode,
     QLossMode,
@@ -41,6 +42,7 @@ from ktrl.gan_networks import (
     RotationGenerator,
     init_weights,
     set_fp32_output,
+    single_frame_map,
 )
 from ktrl.image_pool import ImagePool
 from ktrl.images import frames_grid
@@ -256,11 +258,16 @@ def update(models: Models, opts: tuple[torch.optim.Optimizer, ...], pools: tuple
 
 
 def transfer_policy(q_net: nn.Module, g_t: nn.Module, device: torch.device):
-    """argmax_a Q_S(G_T(s), a) on raw target observations, every network in eval mode."""
+    """argmax_a Q_S(G_T(s), a) on raw target observations, every network in eval mode. A
+    generator that maps each frame alone maps each frame once (`FrameCache`); call it once per step
+    of the same environments."""
+    frame_map = single_frame_map(g_t)
+    cache = FrameCache(frame_map, device) if frame_map is not None else None
 
     def act(obs: np.ndarray) -> np.ndarray:
         with torch.no_grad():
-            return q_net(g_t(to_unit(torch.from_numpy(obs).to(device)))).argmax(1).cpu().numpy()
+            mapped = cache(obs) if cache is not None else g_t(to_unit(torch.from_numpy(obs).to(device)))
+            return q_net(mapped).argmax(1).cpu().numpy()
 
     return act
 

@@ -12,8 +12,8 @@
 
 The figures: the learning curves of the three fine-tuning arms against agent steps, with the
 threshold of steps_to_threshold (the paper's final figures), the evaluation reward during
-correspondence learning of the default run and of each experiment, the source agent's learning
-curve, and the last correspondence strip.
+correspondence learning of the default run and of each experiment, and the source agent's
+learning curve; the stage adds the GIF of the transferred agent (ktrl.movie).
 """
 
 from __future__ import annotations
