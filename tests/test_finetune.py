@@ -60,6 +60,7 @@ def test_mapped_envs_show_the_agent_g_of_the_target_frames():
             sp, sm = plain.step(a), mapped.step(a)
             np.testing.assert_array_equal(sm.obs[inner], sp.obs[inner])
             np.testing.assert_array_equal(sm.reward, sp.reward)
+        assert mapped.stream.frames_mapped == 2 * 4 + 5 * 2  # each frame through G once
 
 
 def test_pretrained_arms_explore_less_than_scratch():

@@ -25,6 +25,8 @@ from torch import nn
 from ktrl.checkpoint import Checkpointer
 from ktrl.config import Params, SourceConfig
 from ktrl.envs import Envs, Step
+from ktrl.frame_cache import FrameCache
+from ktrl.gan_networks import single_frame_map
 from ktrl.networks import to_unit
 from ktrl.pqn import TrainResult
 from ktrl.state_format import StateFormat, state_format
@@ -48,18 +50,23 @@ class MappedEnvs:
         for w in self.g.parameters():
             w.requires_grad_(False)
         self.num_envs, self.n_actions, self.obs_shape = envs.num_envs, envs.n_actions, envs.obs_shape
+        frame_map = single_frame_map(self.g)  # the observations of each step: each frame mapped once
+        self.stream = FrameCache(frame_map, device) if frame_map is not None else None
 
-    def map(self, obs: np.ndarray) -> np.ndarray:
+    def map(self, obs: np.ndarray, stream: bool = False) -> np.ndarray:
         with torch.no_grad(), torch.autocast(self.device.type, enabled=False):
-            mapped = self.g(to_unit(torch.from_numpy(obs).to(self.device)))
+            if stream and self.stream is not None:
+                mapped = self.stream(obs)
+            else:
+                mapped = self.g(to_unit(torch.from_numpy(obs).to(self.device)))
         return self.fmt.encode(mapped)
 
     def reset(self) -> np.ndarray:
-        return self.map(self.envs.reset())
+        return self.map(self.envs.reset(), stream=True)
 
     def step(self, actions: np.ndarray) -> Step:
         s = self.envs.step(actions)
-        obs = self.map(s.obs)
+        obs = self.map(s.obs, stream=True)
         final = obs
         done = s.terminated | s.truncated
         if done.any():
