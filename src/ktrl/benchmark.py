@@ -2,7 +2,8 @@
 
 Prints, for the params' environment and networks, the environment-only ceiling (random actions,
 no network), the agent steps/s of each learning algorithm while it learns, in one run, and the
-updates/s of the correspondence learner for each generator.
+updates/s of the correspondence learner for each generator, and the agent steps/s of playing through
+G_T with and without FrameCache.
 """
 
 from __future__ import annotations
@@ -131,6 +132,36 @@ CORRESPONDENCE_SETTINGS: list[tuple[str, str, dict]] = [
 ]
 
 
+def play_steps_per_second(params: Params, generator: str, changes: dict, cached: bool,
+                          seconds: float) -> float:
+    """Agent steps/s of argmax_a Q_S(G_T(s), a) playing the target task with `evaluate.num_envs`
+    environments, G_T with its frames mapped once (FrameCache) or every stack mapped whole."""
+    from ktrl.correspondence import build_generator, transfer_policy
+    from ktrl.networks import QNetwork, to_unit
+
+    c = dataclasses.replace(params.correspondence, generator=generator, **changes)
+    g = build_generator(generator, c.filters, c.blocks, downsampling=c.downsampling,
+                        framewise=c.framewise).eval()
+    q_net = QNetwork(6, params.source.width, params.source.layer_norm).eval()
+    device = torch.device("cpu")
+    if cached:
+        policy = transfer_policy(q_net, g, device)
+    else:
+        def policy(obs: np.ndarray) -> np.ndarray:
+            with torch.no_grad():
+                return q_net(g(to_unit(torch.from_numpy(obs)))).argmax(1).numpy()
+    n = params.evaluate.num_envs
+    with AtariEnvs(params.env, n, 0, params.target.transform) as envs:
+        obs = envs.reset()
+        for _ in range(3):
+            obs = envs.step(policy(obs)).obs
+        steps, start = 0, time.perf_counter()
+        while time.perf_counter() - start < seconds:
+            obs = envs.step(policy(obs)).obs
+            steps += n
+    return steps / (time.perf_counter() - start)
+
+
 def cpu_bf16() -> str:
     """Whether this CPU computes bf16 natively or torch emulates it."""
     native = native_bf16()
@@ -151,12 +182,27 @@ def correspondence_lines(params: Params, seconds: float) -> None:
           "cycle with noise 0.02, cycle_change_weight 10")
 
 
+def play_lines(params: Params, seconds: float) -> None:
+    if state_format(params.env) is not FRAMES:
+        return
+    print(f"playing through G_T ({params.evaluate.num_envs} envs, agent steps/s, each frame mapped once "
+          f"| every stack mapped whole):")
+    for label, generator, changes in (("rotation", "rotation", {}),
+                                      ("resnet_rotation, the transfer settings (*)", "resnet_rotation",
+                                       TRANSFER_SETTINGS)):
+        rates = [play_steps_per_second(params, generator, changes, cached, seconds / 4)
+                 for cached in (True, False)]
+        print(f"  {label:44s}: {rates[0]:6.0f} | {rates[1]:6.0f}")
+    print("  (*) G_T a frame-wise ResNet 8x3 at 84x84, then the rotation layer; Q_S at the params' width")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--params", default="params.yaml")
     parser.add_argument("--seconds", type=float, default=20.0, help="seconds per measurement")
-    parser.add_argument("--only", choices=["all", "correspondence"], default="all",
-                        help="correspondence: the correspondence learner's lines alone")
+    parser.add_argument("--only", choices=["all", "correspondence", "play"], default="all",
+                        help="correspondence: the correspondence learner's lines alone; play: playing "
+                             "through G_T alone")
     args = parser.parse_args()
     params = load_params(args.params)
     torch.set_num_threads(os.cpu_count() or 1)
@@ -165,6 +211,9 @@ def main() -> None:
           f"game {params.env.game}, network width {cfg.width}, bf16 {cfg.bf16}; CPU bf16 {cpu_bf16()}")
     if args.only == "correspondence":
         correspondence_lines(params, args.seconds)
+        return
+    if args.only == "play":
+        play_lines(params, args.seconds)
         return
     for n in sorted({1, cfg.pqn.num_envs}):
         rate = env_steps_per_second(params, n, args.seconds / 2)
@@ -182,6 +231,7 @@ def main() -> None:
     print(f"dqn learning (1 env, update every {cfg.dqn.train_every})  : "
           f"{learning_steps_per_second(params, 'dqn', args.seconds):8.0f} agent steps/s")
     correspondence_lines(params, args.seconds)
+    play_lines(params, args.seconds)
     vec = preset_params("cartpole", args.params)
     v, vc = vec.source, vec.correspondence
     print(f"vector states ({vec.env.game}, preset cartpole, MLP {v.mlp_hidden}x2):")
