@@ -395,6 +395,7 @@ stages:
       - stages/report.py
       - src/ktrl/report.py
       - src/ktrl/movie.py
+      - src/ktrl/frame_cache.py
       - src/ktrl/images.py
       - models/q_source.pt
       - models/g_target.pt

@@ -17,6 +17,8 @@ from torch import nn
 
 from ktrl.config import Params
 from ktrl.envs import EpisodeTracker
+from ktrl.frame_cache import FrameCache
+from ktrl.gan_networks import single_frame_map
 from ktrl.images import frames_grid, labelled
 from ktrl.io import atomic_path
 from ktrl.networks import to_unit
@@ -37,6 +39,8 @@ def record_transfer(params: Params, q_net: nn.Module, g_t: nn.Module, device: to
     q_net.eval()
     g_t.eval()
     rng = np.random.default_rng(seed)
+    frame_map = single_frame_map(g_t)
+    cache = FrameCache(frame_map, device) if frame_map is not None else None
     pictures, scores = [], []
     points = [0, 0]  # the agent's, the opponent's
     with fmt.open_envs(params.env, 1, seed, params.target) as envs:
@@ -44,7 +48,7 @@ def record_transfer(params: Params, q_net: nn.Module, g_t: nn.Module, device: to
         tracker = EpisodeTracker(1)
         for _ in range(steps):
             with torch.no_grad():
-                mapped = g_t(to_unit(torch.from_numpy(obs).to(device)))
+                mapped = cache(obs) if cache is not None else g_t(to_unit(torch.from_numpy(obs).to(device)))
                 action = q_net(mapped).argmax(1).cpu().numpy()
             if rng.random() < params.evaluate.epsilon:
                 action = rng.integers(0, envs.n_actions, 1)
