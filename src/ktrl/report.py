@@ -9,6 +9,7 @@
     python -m ktrl.report           render, then readme
     python -m ktrl.report collect   snapshot every named DVC experiment (`dvc exp show --json`)
                                     into metrics/experiments/<name>.json, committed with git
+                                    (--repo DIR: the experiments of another clone)
 
 The figures: the learning curves of the three fine-tuning arms against agent steps, with the
 threshold of steps_to_threshold (the paper's final figures), the evaluation reward during
@@ -102,10 +103,12 @@ def finetune_is_its_own(root: Path, rev: str) -> bool:
     return made is not None and made == used
 
 
-def collect_experiments(root: Path = Path("."), rev: str | None = None) -> list[str]:
-    """Write metrics/experiments/<name>.json for every named experiment of the current commit
-    (or of `rev`, for experiments based on an earlier commit): the params of PARAM_KEYS and every
-    other one that the experiment changed from its baseline, and its metrics."""
+def collect_experiments(root: Path = Path("."), rev: str | None = None, out: Path | None = None) -> list[str]:
+    """Write metrics/experiments/<name>.json under `out` (default: `root`) for every named
+    experiment of `root`'s current commit (or of `rev`, for experiments based on an earlier
+    commit): the params of PARAM_KEYS and every other one that the experiment changed from its
+    baseline, and its metrics."""
+    out = root if out is None else out
     cmd = ["dvc", "exp", "show", "--json"] + (["--rev", rev] if rev else [])
     proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True)
     if proc.returncode != 0:
@@ -123,7 +126,7 @@ def collect_experiments(root: Path = Path("."), rev: str | None = None) -> list[
                 metrics = {f: (data.get("metrics") or {}).get(f, {}).get("data") for f in METRIC_FILES}
                 if not finetune_is_its_own(root, rev["rev"]):
                     metrics["metrics/finetune.json"] = None
-                write_json(root / EXPERIMENTS / f"{name}.json", {
+                write_json(out / EXPERIMENTS / f"{name}.json", {
                     "name": name, "rev": rev["rev"],
                     "params": {**{k: params.get(k) for k in PARAM_KEYS}, **changed},
                     "correspondence": metrics["metrics/correspondence.json"],
@@ -137,7 +140,7 @@ def collect_experiments(root: Path = Path("."), rev: str | None = None) -> list[
                     png = subprocess.run(["git", "show", f"{rev['rev']}:{STRIPS}/step_{best:06d}.png"],
                                          cwd=root, capture_output=True).stdout
                     if png:
-                        with atomic_path(root / EXPERIMENT_FIGURES / f"{name}_best_g_t.png") as tmp:
+                        with atomic_path(out / EXPERIMENT_FIGURES / f"{name}_best_g_t.png") as tmp:
                             tmp.write_bytes(png)
                 names.append(name)
     return names
@@ -389,10 +392,12 @@ def main(argv: list[str] | None = None) -> None:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("command", nargs="?", choices=["all", "render", "readme", "collect"], default="all")
     parser.add_argument("--rev", help="collect: the experiments based on this commit (default HEAD)")
+    parser.add_argument("--repo", type=Path, default=Path("."),
+                        help="collect: the clone whose experiments to collect (written here)")
     args = parser.parse_args(argv)
     try:
         if args.command == "collect":
-            names = collect_experiments(rev=args.rev)
+            names = collect_experiments(args.repo, rev=args.rev, out=Path("."))
             print(f"collected {len(names)} experiments: {', '.join(names)}")
             return
         paths = render() if args.command in ("all", "render") else []
