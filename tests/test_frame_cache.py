@@ -4,14 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from ktrl.frame_cache import FrameCache
-from ktrl.gan_networks import (
-    FramewiseGenerator,
-    ResnetGenerator,
-    ResnetRotationGenerator,
-    RotationGenerator,
-    single_frame_map,
-)
+from ktrl.frame_cache import FrameCache, single_frame_map
+from ktrl.gan_networks import FramewiseGenerator, ResnetGenerator, ResnetRotationGenerator, RotationGenerator
 from ktrl.networks import to_unit
 
 

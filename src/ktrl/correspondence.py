@@ -23,7 +23,7 @@ from torch import nn
 
 from ktrl.checkpoint import Checkpointer, saved_on_interrupt
 from ktrl.config import CorrespondenceConfig, Params
-from ktrl.frame_cache import FrameCache
+from ktrl.frame_cache import FrameCache, single_frame_map
 from ktrl.gan_losses import (
     GanMode,
     QLossMode,
@@ -42,7 +42,6 @@ from ktrl.gan_networks import (
     RotationGenerator,
     init_weights,
     set_fp32_output,
-    single_frame_map,
 )
 from ktrl.image_pool import ImagePool
 from ktrl.images import frames_grid

@@ -25,8 +25,7 @@ from torch import nn
 from ktrl.checkpoint import Checkpointer
 from ktrl.config import Params, SourceConfig
 from ktrl.envs import Envs, Step
-from ktrl.frame_cache import FrameCache
-from ktrl.gan_networks import single_frame_map
+from ktrl.frame_cache import FrameCache, single_frame_map
 from ktrl.networks import to_unit
 from ktrl.pqn import TrainResult
 from ktrl.state_format import StateFormat, state_format

@@ -177,20 +177,6 @@ class ResnetRotationGenerator(nn.Module):
         return self.rotation(self.resnet(x))
 
 
-def single_frame_map(g: nn.Module):
-    """The map of one frame, (N,1,H,W) -> (N,1,H,W), of a generator that maps every frame of a
-    stack alike and alone (frame-wise ResNet, rotation, frame-wise ResNet then rotation), so that
-    G(stack) is the stack of that map's frames; None for a generator that mixes the frames."""
-    if isinstance(g, FramewiseGenerator):
-        return g.frame
-    if isinstance(g, RotationGenerator):
-        return g
-    if isinstance(g, ResnetRotationGenerator) and isinstance(g.resnet, FramewiseGenerator):
-        frame, rotation = g.resnet.frame, g.rotation
-        return lambda x: rotation(frame(x))
-    return None
-
-
 class PatchDiscriminator(nn.Module):
     """PatchGAN: C(f), C(2f), ..., 4x4 convs with LeakyReLU(0.2), then a 1-channel conv.
 

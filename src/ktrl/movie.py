@@ -17,8 +17,7 @@ from torch import nn
 
 from ktrl.config import Params
 from ktrl.envs import EpisodeTracker
-from ktrl.frame_cache import FrameCache
-from ktrl.gan_networks import single_frame_map
+from ktrl.frame_cache import FrameCache, single_frame_map
 from ktrl.images import frames_grid, labelled
 from ktrl.io import atomic_path
 from ktrl.networks import to_unit
