@@ -114,7 +114,7 @@ def correspondence_steps_per_second(params: Params, generator: str, seconds: flo
 
 
 # (label, generator, correspondence keys changed from the params) of each correspondence line.
-# The ResNet-family settings of the experiments exp1-fw and exp2-resnet-rotation-fw (docs/correspondence.md).
+# The ResNet-family settings of the experiments exp1-fw and exp2-rr-fw (docs/correspondence.md).
 TRANSFER_SETTINGS = {"framewise": True, "filters": 8, "downsampling": 0, "batch_size": 8, "disc_filters": 16,
                      "feature_weight": 10.0, "cycle_quantize": True, "cycle_noise": 0.02,
                      "cycle_change_weight": 10.0}
