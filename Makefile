@@ -13,9 +13,9 @@ install-dev:
 repro: install
 	DVC_NO_ANALYTICS=1 dvc repro
 
-test: install-dev
+test: install-dev  # the whole suite, the 20 slowest tests listed at the end
 	$(PYTHON) -m ruff check src stages tests
-	$(PYTHON) -m pytest -q tests
+	$(PYTHON) -m pytest -q --durations=20 tests
 
 test-fast: install-dev  # everything but the tests that run DVC stages in a copy of the repository
 	$(PYTHON) -m ruff check src stages tests
