@@ -111,3 +111,15 @@ def test_ablation_table_names_every_other_param_and_keeps_failures():
     assert len(lines) == 3
     assert lines[2] == ("| exp1-fw | identity | resnet | 1, 1, 1 | framewise, memory.source_epsilon=1.0 "
                         "| 1500 | 1800 | -21.0 at 250 | -21.0 ± 0.0 |")
+
+
+def test_readme_without_results_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys):
+    import pytest
+
+    monkeypatch.chdir(tmp_path)
+    _write(tmp_path / "README.md", f"# x\n{report.START}\nold\n{report.END}\n")
+    with pytest.raises(SystemExit) as e:
+        report.main(["readme"])
+    assert e.value.code == 2
+    assert capsys.readouterr().err.startswith("error: metrics/results.md: not found")
+    assert "old" in (tmp_path / "README.md").read_text()
