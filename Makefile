@@ -24,8 +24,8 @@ test-fast: install-dev  # everything but the tests that run DVC stages in a copy
 bench: install
 	$(PYTHON) -m ktrl.benchmark
 
-report: install  # the report stage, then its results table into README.md
-	DVC_NO_ANALYTICS=1 dvc repro report
+report: install  # the report stage (forced: it also reads metrics/experiments/), then the table into README.md
+	DVC_NO_ANALYTICS=1 dvc repro --force --single-item report
 	$(PYTHON) -m ktrl.report readme
 
 cartpole: install  # the vector-state experiment as a named DVC experiment (about 2 minutes)

@@ -407,7 +407,6 @@ stages:
       - metrics/plots/finetune_transfer.csv
       - metrics/plots/finetune_naive.csv
       - metrics/plots/finetune_scratch.csv
-      - metrics/experiments
     params:
       - seed
       - env

@@ -174,7 +174,11 @@ def test_bad_input_one_line_nonzero_no_output(repo: Path):
     assert out.returncode == 2
     assert out.stderr.strip().splitlines()[-1] == ("error: params.yaml: env.game: unknown game 'pongg' "
                                                    "(did you mean pong?)")
-    assert not (repo / "models").exists() and not (repo / "metrics").exists()
+    assert not (repo / "models").exists()
+    # Nothing but the stage's log, which ends with the same line.
+    assert [p.name for p in (repo / "metrics").iterdir()] == ["logs"]
+    log = (repo / "metrics/logs/train_source.log").read_text().splitlines()
+    assert log[-1] == out.stderr.strip().splitlines()[-1]
 
     _set_params(repo, {"env.game": "pong", "memory.transitions": 0})
     out = run([sys.executable, "stages/collect_memory.py", "--role", "target", "--out", "data/t.zarr",
