@@ -56,6 +56,7 @@ PAPER = {
     ("rot90", "GAN"): "-21",
     ("rot90", "CycleGAN"): "-21",
     ("rot90", "ResNet, lambda_m 10"): "peaks near -15.6",
+    ("rot90", "ResNet, lambda_m 1, lambda_cyc 1"): "peaks near -15.6",
 }
 
 
@@ -162,7 +163,8 @@ def _label(params: dict[str, Any]) -> str:
     else:
         kind = (f"lambda_m {lm:g}" + (f", lambda_q {lq:g}" if lq else "")
                 + (f", lambda_cyc {lc:g}" if lc else ""))
-    return ("ResNet, " + kind) if gen == "resnet" and params.get("target.transform") != "identity" else kind
+    resnet = gen in ("resnet", "resnet_rotation") and params.get("target.transform") != "identity"
+    return ("ResNet, " + kind) if resnet else kind
 
 
 def _fmt(x: Any, digits: int = 1) -> str:
