@@ -126,8 +126,9 @@ def test_repro_then_noop_then_lambda_experiment(repo: Path):
     run(["dvc", "pull", "-q"], clone)
     assert json.loads(run(["dvc", "status", "--json"], clone).stdout) == {}
     _set_params(clone, {"lambda_q": 1})
-    # A dry run names the first stage whose own deps changed: nothing upstream of the lambdas.
-    assert _ran(run(["dvc", "repro", "--dry"], clone).stdout) == ["learn_correspondence"]
+    # A dry run names the stages whose own deps changed: nothing upstream of the lambdas (the
+    # report reads them for its table).
+    assert _ran(run(["dvc", "repro", "--dry"], clone).stdout) == ["learn_correspondence", "report"]
     # Two lambda values as experiments: the correspondence's figures differ, upstream ones do not.
     # (The ResNet generator: with one angle, Adam's normalised steps hide the lambdas for 6 steps.)
     resnet = ["-S", "correspondence.generator=resnet"]
