@@ -17,6 +17,7 @@ from torch import nn
 
 from ktrl.config import Params
 from ktrl.envs import EpisodeTracker
+from ktrl.errors import KtError
 from ktrl.frame_cache import FrameCache, single_frame_map
 from ktrl.images import frames_grid, labelled
 from ktrl.io import atomic_path
@@ -34,7 +35,7 @@ def record_transfer(params: Params, q_net: nn.Module, g_t: nn.Module, device: to
 
     fmt = state_format(params.env)
     if fmt.name != "frames":
-        raise ValueError("the movie shows frames: this params file has vector states")
+        raise KtError(f"env.game {params.env.game!r}: the movie shows frames, this task has vector states")
     q_net.eval()
     g_t.eval()
     rng = np.random.default_rng(seed)
