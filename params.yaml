@@ -21,7 +21,7 @@ source:
   width: 0.5            # 1.0 is the paper's Nature CNN; half width learns Pong 1.3x faster here
   mlp_hidden: 128       # vector-state tasks only
   layer_norm: true
-  bf16: true
+  bf16: false          # true: bf16 autocast, which pays on a GPU or a CPU with amx_bf16 or avx512_bf16
   eval_games: 20
   eval_epsilon: 0.01
   eval_envs: 10
@@ -73,7 +73,7 @@ env_model:
   val_fraction: 0.1
   change_weight: 5.0
   dead_zone: 0.05       # snap the faint haze of tiny predicted changes to zero
-  bf16: true
+  bf16: false          # true: bf16 autocast, which pays on a GPU or a CPU with amx_bf16 or avx512_bf16
 
 correspondence:
   generator: rotation   # frames: rotation | resnet | resnet_rotation; vector states: linear | mlp
@@ -107,7 +107,7 @@ correspondence:
   eval_games: 5
   eval_envs: 5
   log_every: 25
-  bf16: true
+  bf16: false          # true: bf16 autocast, which pays on a GPU or a CPU with amx_bf16 or avx512_bf16
   checkpoint_seconds: 60
 
 evaluate:
