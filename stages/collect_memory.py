@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from ktrl.cli import run_stage, stage_parser
 from ktrl.collect import collect_memory
-from ktrl.config import load_params
 from ktrl.io import dir_bytes, write_json
 from ktrl.memory import write_memory
+from ktrl.params import load_params
 from ktrl.resources import memory_store_bytes, require_free_disk
 from ktrl.runtime import resolve_device, seed_everything
 

@@ -7,10 +7,10 @@ import csv
 from pathlib import Path
 
 from ktrl.cli import run_stage, stage_parser
-from ktrl.config import load_params
 from ktrl.errors import KtError
 from ktrl.finetune import ARMS, compare_arms
 from ktrl.io import write_json
+from ktrl.params import load_params
 from ktrl.resources import MB, require_free_disk
 
 

@@ -5,14 +5,13 @@ from __future__ import annotations
 
 from ktrl.checkpoint import Checkpointer
 from ktrl.cli import run_stage, stage_parser
-from ktrl.config import load_params, section_dict
-from ktrl.correspondence import load_generator
+from ktrl.config import section_dict
 from ktrl.finetune import ARMS, finetune
+from ktrl.formats.registry import check_model_fits, load_generator, load_qnetwork, save_qnetwork
 from ktrl.io import write_csv, write_json
-from ktrl.modelio import load_qnetwork, save_qnetwork
+from ktrl.params import load_params
 from ktrl.resources import MODEL_STAGE_BYTES, require_free_disk
 from ktrl.runtime import resolve_device, seed_everything
-from ktrl.state_format import check_model_fits
 
 CURVE_COLUMNS = ["step", "games", "reward", "seconds", "eps", "loss"]
 

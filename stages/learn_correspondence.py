@@ -7,16 +7,21 @@ from pathlib import Path
 
 from ktrl.checkpoint import Checkpointer
 from ktrl.cli import run_stage, stage_parser
-from ktrl.config import load_params, section_dict
-from ktrl.correspondence import learn_correspondence, save_generator
-from ktrl.env_model import load_env_model
+from ktrl.config import section_dict
+from ktrl.correspondence import learn_correspondence
+from ktrl.formats.registry import (
+    check_model_fits,
+    load_env_model,
+    load_qnetwork,
+    save_generator,
+    state_format,
+)
 from ktrl.images import save_png
 from ktrl.io import atomic_path, write_csv, write_json
 from ktrl.memory import read_memory
-from ktrl.modelio import load_qnetwork
+from ktrl.params import load_params
 from ktrl.resources import MODEL_STAGE_BYTES, require_free_disk
 from ktrl.runtime import resolve_device, seed_everything
-from ktrl.state_format import check_model_fits, state_format
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -5,11 +5,11 @@ argmax_a Q_S(G_T(s), a) playing the target task beside the frames it saw."""
 from __future__ import annotations
 
 from ktrl.cli import run_stage, stage_parser
-from ktrl.config import load_params
+from ktrl.formats.registry import state_format
 from ktrl.movie import MOVIE, write_movie
+from ktrl.params import load_params
 from ktrl.report import render
 from ktrl.runtime import resolve_device, seed_everything
-from ktrl.state_format import state_format
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -20,7 +20,7 @@ def main(argv: list[str] | None = None) -> None:
     params = load_params(args.params)
     seed_everything(params.seed)
     paths = render()
-    if params.report.movie_steps > 0 and state_format(params.env).name == "frames":
+    if params.report.movie_steps > 0 and state_format(params.env).pictured:
         paths.append(write_movie(params, args.q_source, args.g_target, MOVIE, params.report.movie_steps,
                                  str(resolve_device(params.device))))
     print("\n".join(str(p) for p in paths))

@@ -7,14 +7,15 @@ import numpy as np
 
 from ktrl.checkpoint import Checkpointer
 from ktrl.cli import run_stage, stage_parser
-from ktrl.config import load_params, section_dict
-from ktrl.env_model import save_env_model, split_indices
+from ktrl.config import section_dict
+from ktrl.env_model_fit import split_indices
+from ktrl.formats.registry import save_env_model, state_format
 from ktrl.images import save_png
 from ktrl.io import write_json
 from ktrl.memory import read_memory
+from ktrl.params import load_params
 from ktrl.resources import MODEL_STAGE_BYTES, require_free_disk
 from ktrl.runtime import resolve_device, seed_everything
-from ktrl.state_format import state_format
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from ktrl.checkpoint import Checkpointer
 from ktrl.cli import run_stage, stage_parser
-from ktrl.config import load_params, section_dict
+from ktrl.config import section_dict
+from ktrl.formats.registry import save_qnetwork
 from ktrl.io import write_csv, write_json
-from ktrl.modelio import save_qnetwork
+from ktrl.params import load_params
 from ktrl.resources import MODEL_STAGE_BYTES, require_free_disk
 from ktrl.runtime import resolve_device, seed_everything
 from ktrl.source import train_source

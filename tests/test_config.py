@@ -6,7 +6,8 @@ from conftest import ROOT
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ktrl.config import ConfigError, Params, load_params, parse
+from ktrl.config import ConfigError, Params, parse
+from ktrl.params import load_params
 
 DEFAULT = yaml.safe_load((ROOT / "params.yaml").read_text())
 

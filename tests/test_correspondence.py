@@ -6,19 +6,13 @@ import torch
 from conftest import tiny_params
 
 from ktrl.config import Params, parse
-from ktrl.correspondence import (
-    LossSettings,
-    build_generator,
-    load_generator,
-    make_models,
-    make_optimizers,
-    sample_batch,
-    save_generator,
-    update,
-)
-from ktrl.env_model import EnvModel
+from ktrl.correspondence import LossSettings, make_models, make_optimizers, sample_batch, update
+from ktrl.formats.frames.env_model import EnvModel
+from ktrl.formats.frames.format import FRAMES
+from ktrl.formats.frames.generators import build_generator
+from ktrl.formats.frames.networks import QNetwork
+from ktrl.formats.registry import load_generator, save_generator
 from ktrl.image_pool import ImagePool
-from ktrl.networks import QNetwork
 from ktrl.play import Transitions
 from ktrl.q_views import PreciseQ
 
@@ -37,7 +31,7 @@ def _setup(generator: str, lambdas: dict[str, float]):
     f.reset_parameters()
     torch.nn.init.normal_(f.net.up[-1].weight, 0, 0.02)  # not the copy baseline: a real gradient
     f.eval().requires_grad_(False)
-    models = make_models(cfg, torch.device("cpu"))
+    models = make_models(cfg, torch.device("cpu"), FRAMES, (4, 84, 84))
     opts = make_optimizers(models, cfg)
     pools = (ImagePool(0, rng), ImagePool(0, rng))
     batch = sample_batch(mem, mem, 4, rng, torch.device("cpu"))
@@ -96,8 +90,9 @@ def test_angle_search_finds_the_inverse_of_an_unknown_quarter_turn(kind, lambdas
     """F predicts a fixed source-like image; the target sees it turned by rot90. Only the angle
     that undoes the turn makes L_M small, and the search finds it from the data alone (with a
     ResNet in front, scoring the rotation layer alone; the ResNet is back afterwards)."""
-    from ktrl.correspondence import rotation_of, search_angle
-    from ktrl.envs import apply_transform
+    from ktrl.correspondence import search_angle
+    from ktrl.formats.frames.envs import apply_transform
+    from ktrl.formats.frames.generators import rotation_of
 
     models, opts, pools, batch, q_net, f, weights, cfg = _setup(kind, lambdas)
     resnet = getattr(models.g_t, "resnet", None)
@@ -109,7 +104,7 @@ def test_angle_search_finds_the_inverse_of_an_unknown_quarter_turn(kind, lambdas
     def fixed_model(x, a):
         return template.expand(x.shape[0], -1, -1, -1)
 
-    losses = search_angle(models, batch, q_net, fixed_model, weights, 24, np.random.default_rng(0))
+    losses = search_angle(models, FRAMES, batch, q_net, fixed_model, weights, 24, np.random.default_rng(0))
     assert len(losses) == 24
     found = rotation_of(models.g_t).degrees
     undo = rotation_of(models.g_t).__class__()
@@ -150,7 +145,7 @@ def test_a_saved_generator_comes_back_with_its_downsampling(tmp_path, kind, fram
 def test_every_option_gives_finite_terms_and_leaves_q_s_and_f_s_frozen(options, bf16):
     models, opts, pools, batch, q_net, f, weights, cfg = _setup("resnet", {"cyc": 1.0, "q": 1.0, "m": 1.0})
     cfg = dataclasses.replace(cfg, bf16=bf16, **options)
-    models = make_models(cfg, torch.device("cpu"))
+    models = make_models(cfg, torch.device("cpu"), FRAMES, (4, 84, 84))
     opts = make_optimizers(models, cfg)
     loss = LossSettings({"gan": 1.0, "cyc": 1.0, "q": 1.0, "m": 1.0, "f": cfg.feature_weight}, cfg.gan_mode,
                         cfg.cycle_change_weight, cfg.q_loss, cfg.q_temperature, cfg.cycle_quantize,

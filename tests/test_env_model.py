@@ -1,7 +1,8 @@
 import numpy as np
 import torch
 
-from ktrl.env_model import EnvModel, change_weighted_mse, split_indices
+from ktrl.env_model_fit import split_indices
+from ktrl.formats.frames.env_model import EnvModel, change_weighted_mse
 
 
 def test_change_weighted_mse_by_hand():

@@ -1,7 +1,7 @@
 import numpy as np
 
 from ktrl.config import EnvConfig
-from ktrl.envs import AtariEnvs, apply_transform
+from ktrl.formats.frames.envs import AtariEnvs, apply_transform
 from ktrl.play import collect, play_games, random_policy
 
 PONG = EnvConfig("pong", 4, 30, 0.0, 2)

@@ -25,8 +25,8 @@ def test_a_resumed_evaluation_keeps_the_finished_policies(tmp_path):
     from ktrl.checkpoint import Checkpointer
     from ktrl.config import Params, parse
     from ktrl.evaluation import POLICIES, evaluate_policies
-    from ktrl.gan_networks import RotationGenerator
-    from ktrl.networks import QNetwork
+    from ktrl.formats.frames.generators import RotationGenerator
+    from ktrl.formats.frames.networks import QNetwork
 
     params = parse(Params, tiny_params(), "params.yaml: ")
     ckpt = Checkpointer("evaluate", {}, root=tmp_path)

@@ -7,12 +7,11 @@ from conftest import tiny_params
 
 from ktrl.checkpoint import Checkpointer
 from ktrl.config import Params, parse
-from ktrl.correspondence import build_generator
-from ktrl.envs import AtariEnvs
 from ktrl.finetune import MappedEnvs, arm_settings, compare_arms, finetune, steps_to_threshold
-from ktrl.gan_networks import RotationGenerator
-from ktrl.networks import QNetwork
-from ktrl.state_format import FRAMES
+from ktrl.formats.frames.envs import AtariEnvs
+from ktrl.formats.frames.format import FRAMES
+from ktrl.formats.frames.generators import RotationGenerator, build_generator
+from ktrl.formats.frames.networks import QNetwork
 
 
 def _curve(rewards, games_per_point=10, every=100):

@@ -4,9 +4,14 @@ import numpy as np
 import pytest
 import torch
 
-from ktrl.frame_cache import FrameCache, single_frame_map
-from ktrl.gan_networks import FramewiseGenerator, ResnetGenerator, ResnetRotationGenerator, RotationGenerator
-from ktrl.networks import to_unit
+from ktrl.formats.frames.frame_cache import FrameCache, single_frame_map
+from ktrl.formats.frames.generators import (
+    FramewiseGenerator,
+    ResnetGenerator,
+    ResnetRotationGenerator,
+    RotationGenerator,
+)
+from ktrl.unit_range import to_unit
 
 
 def _stacks(rng, steps: int, n: int, reset_at: int):

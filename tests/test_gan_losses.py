@@ -113,7 +113,7 @@ def test_quantize_rounds_to_grey_levels_and_passes_the_gradient_straight_through
 
 def test_l_q_keeps_a_gradient_for_a_q_difference_of_1e_4_under_bf16_autocast():
     """Q near 1 resolves only to 0.0078 in bf16: an error of 1e-4 must still reach the input."""
-    from ktrl.networks import QNetwork
+    from ktrl.formats.frames.networks import QNetwork
     from ktrl.q_views import PreciseQ
 
     net = QNetwork(6, 0.25).eval().requires_grad_(False)

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from ktrl.envs import apply_transform
-from ktrl.gan_networks import (
+from ktrl.formats.frames.envs import apply_transform
+from ktrl.formats.frames.generators import (
     FramewiseGenerator,
     PatchDiscriminator,
     ResnetGenerator,
@@ -92,7 +92,7 @@ def test_rotation_in_eval_mode_is_the_exact_quarter_turn_when_near_it():
     np.rot90 (clockwise as displayed), no blur; training mode stays bilinear (differentiable)."""
     import numpy as np
 
-    from ktrl.gan_networks import RotationGenerator
+    from ktrl.formats.frames.generators import RotationGenerator
 
     x = torch.rand(2, 4, 84, 84)
     want = torch.from_numpy(np.rot90(x.numpy(), -1, axes=(-2, -1)).copy())
@@ -130,7 +130,7 @@ def test_a_correspondence_resnet_gives_fp32_values_under_bf16_autocast():
 
 
 def test_set_fp32_output_changes_no_weight_and_only_the_last_layer_s_rounding():
-    from ktrl.env_model import EnvModel
+    from ktrl.formats.frames.env_model import EnvModel
 
     torch.manual_seed(0)
     f = EnvModel(6, 4, 2).eval()

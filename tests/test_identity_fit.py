@@ -7,8 +7,8 @@ from conftest import tiny_params
 
 from ktrl.config import Params, parse
 from ktrl.errors import KtError
-from ktrl.identity_fit import identity_fit
-from ktrl.networks import QNetwork
+from ktrl.formats.frames.identity_fit import identity_fit
+from ktrl.formats.frames.networks import QNetwork
 from ktrl.play import Transitions
 
 

@@ -2,10 +2,10 @@ import numpy as np
 import torch
 from PIL import Image
 
-from ktrl.env_model import EnvModel
+from ktrl.formats.frames.env_model import EnvModel
+from ktrl.formats.frames.format import FRAMES
 from ktrl.images import frames_grid, labelled, save_png
 from ktrl.play import Transitions
-from ktrl.state_format import FRAMES
 
 
 def test_frames_grid_puts_rows_of_frames_between_white_gaps():
@@ -36,7 +36,7 @@ def test_a_title_longer_than_the_picture_widens_it():
 
 
 def test_the_heatmap_has_labels_values_and_a_colour_scale():
-    from ktrl.vector_figures import heatmap
+    from ktrl.formats.vectors.figures import heatmap
 
     m = np.eye(3)
     m[0, 1] = -0.5

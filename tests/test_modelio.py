@@ -2,8 +2,8 @@ import pytest
 import torch
 
 from ktrl.errors import KtError
-from ktrl.modelio import load_qnetwork, save_qnetwork
-from ktrl.networks import QNetwork
+from ktrl.formats.frames.networks import QNetwork
+from ktrl.formats.registry import load_qnetwork, save_qnetwork
 
 
 def test_round_trip_in_eval_mode(tmp_path):

@@ -1,6 +1,6 @@
 import torch
 
-from ktrl.networks import QNetwork
+from ktrl.formats.frames.networks import QNetwork
 
 
 def test_shapes_dtypes_and_value_range_convention():

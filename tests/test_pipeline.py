@@ -195,8 +195,8 @@ def test_bad_input_one_line_nonzero_no_output(repo: Path):
     assert not (repo / "data" / "s.zarr").exists()
 
     # A Q_S of 4 actions on 6-action Pong, and one made for another game: refused before any play.
-    from ktrl.modelio import save_qnetwork
-    from ktrl.networks import QNetwork
+    from ktrl.formats.frames.networks import QNetwork
+    from ktrl.formats.registry import save_qnetwork
 
     (repo / "models").mkdir()
     save_qnetwork(repo / "models/q4.pt", QNetwork(4, 0.25), {"game": "pong"})

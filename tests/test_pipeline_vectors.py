@@ -12,9 +12,9 @@ import yaml
 from conftest import read_json, run
 from test_pipeline import STAGES, _ran
 
+from ktrl.formats.vectors.envs import vector_map
 from ktrl.memory import read_memory
 from ktrl.presets import PRESETS, apply
-from ktrl.vector_envs import vector_map
 
 
 def test_cartpole_pipeline_transfers_through_a_signed_permutation(repo: Path):

@@ -1,9 +1,8 @@
 import numpy as np
 import pytest
 
-from ktrl.config import TRANSFORMS
-from ktrl.envs import apply_transform, check_game, inverse_transform
 from ktrl.errors import KtError
+from ktrl.formats.frames.envs import TRANSFORMS, apply_transform, check_game, inverse_transform
 
 RNG = np.random.default_rng(0)
 FRAMES = RNG.integers(0, 256, size=(3, 4, 84, 84), dtype=np.uint8)

@@ -8,20 +8,30 @@ import torch
 import yaml
 from conftest import ROOT
 
-from ktrl.config import ConfigError, EnvConfig, TargetConfig, check_state_format, load_params
-from ktrl.correspondence import build_generator, load_generator, save_generator
-from ktrl.env_model import EnvModelSettings, load_env_model, save_env_model
+from ktrl.config import ConfigError, EnvConfig, EnvModelConfig, TargetConfig
 from ktrl.errors import KtError
+from ktrl.formats.frames.format import FRAMES
+from ktrl.formats.registry import (
+    build_generator,
+    check_params,
+    load_env_model,
+    load_generator,
+    load_qnetwork,
+    save_env_model,
+    save_generator,
+    save_qnetwork,
+    state_format,
+)
+from ktrl.formats.vectors.env_model import train_vector_env_model
+from ktrl.formats.vectors.envs import ClassicEnvs, VectorMap, vector_map
+from ktrl.formats.vectors.figures import composite_map
+from ktrl.formats.vectors.format import VECTORS
+from ktrl.formats.vectors.networks import MLPDiscriminator, MLPQNetwork
 from ktrl.gan_losses import model_loss
 from ktrl.memory import read_memory, write_memory
-from ktrl.modelio import load_qnetwork, save_qnetwork
+from ktrl.params import load_params
 from ktrl.play import collect, play_games, random_policy
 from ktrl.presets import PRESETS, apply
-from ktrl.state_format import FRAMES, VECTORS, state_format
-from ktrl.vector_env_model import train_vector_env_model
-from ktrl.vector_envs import ClassicEnvs, VectorMap, vector_map
-from ktrl.vector_figures import composite_map
-from ktrl.vector_networks import MLPDiscriminator, MLPQNetwork
 
 CARTPOLE = EnvConfig("CartPole-v1", 4, 30, 0.0, 2)
 
@@ -95,12 +105,12 @@ def test_params_refuse_a_transform_or_generator_of_the_other_format(tmp_path):
     p = load_params(ROOT / "params.yaml")
     vec = dataclasses.replace(p, env=CARTPOLE)
     with pytest.raises(ConfigError, match="target.transform: 'rot90' does not apply to vector states"):
-        check_state_format(vec)
+        check_params(vec)
     ok = dataclasses.replace(vec, target=TargetConfig("affine", 0))
     with pytest.raises(ConfigError, match="correspondence.generator: 'rotation' does not apply"):
-        check_state_format(ok)
+        check_params(ok)
     with pytest.raises(ConfigError, match="target.transform: 'affine' does not apply to frames"):
-        check_state_format(dataclasses.replace(p, target=TargetConfig("affine", 0)))
+        check_params(dataclasses.replace(p, target=TargetConfig("affine", 0)))
     path = tmp_path / "params.yaml"
     path.write_text(yaml.safe_dump(cartpole_params()))
     assert load_params(path).correspondence.generator == "linear"
@@ -120,18 +130,18 @@ def test_params_refuse_a_transform_or_generator_of_the_other_format(tmp_path):
 def test_vector_networks_shapes_and_gradient_through_frozen_q():
     q = MLPQNetwork(2, 4, 16).requires_grad_(False)
     d = MLPDiscriminator(4, 8)
-    g = build_generator("linear", 1, 1, dim=4, hidden=8)
+    g = build_generator("linear", dim=4, hidden=8)
     x = torch.randn(5, 4)
     assert q(x).shape == (5, 2) and d(x).shape == (5, 1) and g(x).shape == (5, 4)
     q(g(x)).sum().backward()
     assert g.core.weight.grad is not None and g.core.weight.grad.abs().sum() > 0
     assert all(w.grad is None for w in q.parameters())
-    mlp = build_generator("mlp", 1, 1, dim=4, hidden=8)
+    mlp = build_generator("mlp", dim=4, hidden=8)
     assert mlp(x).shape == (5, 4)
 
 
 def test_generator_standardises_with_memory_statistics():
-    g = build_generator("linear", 1, 1, dim=2, hidden=4)
+    g = build_generator("linear", dim=2, hidden=4)
     rng = np.random.default_rng(0)
     x_in = (rng.standard_normal((500, 2)) * [10.0, 0.1] + [5.0, -3.0]).astype(np.float32)
     x_out = (rng.standard_normal((500, 2)) * [2.0, 1.0] + [1.0, 1.0]).astype(np.float32)
@@ -149,7 +159,7 @@ def test_models_of_vector_states_round_trip_through_their_files(tmp_path):
     save_qnetwork(tmp_path / "q.pt", q, {})
     q2, _ = load_qnetwork(tmp_path / "q.pt")
     assert isinstance(q2, MLPQNetwork)
-    g = build_generator("mlp", 1, 1, dim=4, hidden=8)
+    g = build_generator("mlp", dim=4, hidden=8)
     g.fit_scales(np.ones((3, 4), np.float32), np.zeros((3, 4), np.float32))
     save_generator(tmp_path / "g.pt", g, {})
     x = torch.randn(3, 4)
@@ -164,8 +174,9 @@ def _cartpole_memory(n=3000, seed=0, transform="identity"):
 
 def test_vector_env_model_beats_copying_and_uses_the_action(tmp_path):
     data, _ = _cartpole_memory()
-    cfg = EnvModelSettings(8, 3, 5, 64, 0.003, 0.1, 5.0, 0.05, False)
-    model, m = train_vector_env_model(data, 2, cfg, 64, torch.device("cpu"), 0)
+    cfg = EnvModelConfig(filters=8, blocks=3, epochs=5, batch_size=64, lr=0.003, val_fraction=0.1, hidden=64,
+                         change_weight=5.0, dead_zone=0.05, bf16=False)
+    model, m = train_vector_env_model(data, 2, cfg, torch.device("cpu"), 0)
     assert m["val_l1"] < 0.2 * m["copy_baseline_val_l1"]
     assert m["val_l1_other_action"] > 3 * m["val_l1"]
     save_env_model(tmp_path / "f.pt", model, {})
@@ -184,7 +195,7 @@ def test_vector_env_model_beats_copying_and_uses_the_action(tmp_path):
 
 def test_composite_map_is_identity_for_the_true_inverse():
     data, tmap = _cartpole_memory(500, 2, "orthogonal")
-    g = build_generator("linear", 1, 1, dim=4, hidden=4)
+    g = build_generator("linear", dim=4, hidden=4)
     with torch.no_grad():
         g.core.weight.copy_(torch.from_numpy(np.linalg.inv(tmap.matrix)).float())
         g.core.bias.zero_()
@@ -224,10 +235,11 @@ def test_vector_env_model_resumes_from_its_last_epoch(tmp_path, capsys):
     from ktrl.checkpoint import Checkpointer
 
     data, _ = _cartpole_memory(600)
-    one = EnvModelSettings(8, 3, 1, 64, 0.003, 0.1, 5.0, 0.05, False)
+    one = EnvModelConfig(filters=8, blocks=3, epochs=1, batch_size=64, lr=0.003, val_fraction=0.1, hidden=16,
+                         change_weight=5.0, dead_zone=0.05, bf16=False)
     ckpt = Checkpointer("vec", {"k": 1}, root=tmp_path)
-    _, first = train_vector_env_model(data, 2, one, 16, torch.device("cpu"), 0, ckpt)
+    _, first = train_vector_env_model(data, 2, one, torch.device("cpu"), 0, ckpt)
     two = dataclasses.replace(one, epochs=2)
-    _, m = train_vector_env_model(data, 2, two, 16, torch.device("cpu"), 0, ckpt)
+    _, m = train_vector_env_model(data, 2, two, torch.device("cpu"), 0, ckpt)
     assert "resuming from checkpoint at epoch 1" in capsys.readouterr().err
     assert [h["epoch"] for h in m["history"]] == [1, 2] and m["history"][0] == first["history"][0]

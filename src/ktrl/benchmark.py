@@ -19,13 +19,32 @@ import numpy as np
 import torch
 
 from ktrl.checkpoint import Checkpointer
-from ktrl.config import Params, load_params
+from ktrl.config import Params
+from ktrl.correspondence import (
+    LossSettings,
+    make_models,
+    make_optimizers,
+    sample_batch,
+    transfer_policy,
+    update,
+)
 from ktrl.dqn import train_dqn
-from ktrl.envs import AtariEnvs
+from ktrl.finetune import MappedEnvs
+from ktrl.formats.frames.env_model import EnvModel
+from ktrl.formats.frames.envs import AtariEnvs
+from ktrl.formats.frames.format import FRAMES
+from ktrl.formats.frames.generators import RotationGenerator, build_generator
+from ktrl.formats.frames.networks import QNetwork
+from ktrl.formats.registry import state_format
+from ktrl.formats.vectors.env_model import VectorEnvModel
+from ktrl.image_pool import ImagePool
+from ktrl.params import load_params
+from ktrl.play import Transitions
 from ktrl.pqn import train_pqn
 from ktrl.presets import preset_params
+from ktrl.q_views import PreciseQ
 from ktrl.runtime import native_bf16
-from ktrl.state_format import FRAMES, state_format
+from ktrl.unit_range import to_unit
 
 
 def env_steps_per_second(params: Params, num_envs: int, seconds: float) -> float:
@@ -71,14 +90,6 @@ def learning_steps_per_second(params: Params, algo: str, seconds: float, wrap_en
 def correspondence_steps_per_second(params: Params, generator: str, seconds: float) -> float:
     """Updates/s of the correspondence learner (G and D steps, no evaluation) at the params'
     sizes, on random frames: the cost does not depend on what the frames show."""
-    from ktrl.correspondence import LossSettings, make_models, make_optimizers, sample_batch, update
-    from ktrl.env_model import EnvModel
-    from ktrl.image_pool import ImagePool
-    from ktrl.networks import QNetwork
-    from ktrl.play import Transitions
-    from ktrl.q_views import PreciseQ
-    from ktrl.vector_env_model import VectorEnvModel
-
     cfg = dataclasses.replace(params.correspondence, generator=generator)
     device = torch.device("cpu")
     rng = np.random.default_rng(0)
@@ -136,16 +147,13 @@ def play_steps_per_second(params: Params, generator: str, changes: dict, cached:
                           seconds: float) -> float:
     """Agent steps/s of argmax_a Q_S(G_T(s), a) playing the target task with `evaluate.num_envs`
     environments, G_T with its frames mapped once (FrameCache) or every stack mapped whole."""
-    from ktrl.correspondence import build_generator, transfer_policy
-    from ktrl.networks import QNetwork, to_unit
-
     c = dataclasses.replace(params.correspondence, generator=generator, **changes)
     g = build_generator(generator, c.filters, c.blocks, downsampling=c.downsampling,
                         framewise=c.framewise).eval()
     q_net = QNetwork(6, params.source.width, params.source.layer_norm).eval()
     device = torch.device("cpu")
     if cached:
-        policy = transfer_policy(q_net, g, device)
+        policy = transfer_policy(q_net, g, device, FRAMES)
     else:
         def policy(obs: np.ndarray) -> np.ndarray:
             with torch.no_grad():
@@ -220,9 +228,6 @@ def main() -> None:
         print(f"env only, {n:3d} envs, random actions : {rate:8.0f} agent steps/s")
     print(f"pqn learning ({cfg.pqn.num_envs} envs)          : "
           f"{learning_steps_per_second(params, 'pqn', args.seconds):8.0f} agent steps/s")
-    from ktrl.finetune import MappedEnvs
-    from ktrl.gan_networks import RotationGenerator
-
     def through_g(envs):
         return MappedEnvs(envs, RotationGenerator(-90.0), torch.device("cpu"), FRAMES)
 

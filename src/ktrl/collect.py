@@ -10,10 +10,9 @@ import numpy as np
 import torch
 
 from ktrl.config import Params
-from ktrl.modelio import load_qnetwork
+from ktrl.formats.registry import check_model_fits, load_qnetwork, state_format
 from ktrl.play import Transitions, collect, epsilon_greedy, greedy_policy, random_policy
 from ktrl.progress import Progress
-from ktrl.state_format import check_model_fits, state_format
 
 Role = Literal["source", "target"]
 

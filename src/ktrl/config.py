@@ -3,16 +3,14 @@
 Every section of params.yaml maps to one frozen dataclass below. `parse` refuses unknown keys,
 missing keys, wrong types and out-of-range values, and names the offending key in its message
 (``params.yaml: source.pqn.lr: must be > 0, got -1.0``). A field's bounds and choices live in
-its metadata, next to the one-line description that serves as its documentation.
+its metadata, next to the one-line description that serves as its documentation. What depends on
+the state format (which games, transforms and generators exist) is checked by `ktrl.params`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import difflib
-import functools
 import math
-import re
 import types
 import typing
 from pathlib import Path
@@ -23,11 +21,6 @@ import yaml
 from ktrl.errors import KtError
 
 T = TypeVar("T")
-
-TRANSFORMS = ("identity", "rot90", "rot180", "rot270", "hflip", "vflip")
-VECTOR_TRANSFORMS = ("identity", "orthogonal", "signed_permutation", "affine")
-FRAME_GENERATORS = ("rotation", "resnet", "resnet_rotation")
-VECTOR_GENERATORS = ("linear", "mlp")
 
 
 class ConfigError(KtError):
@@ -327,95 +320,6 @@ def read_yaml(path: str | Path) -> Any:
         line = f" at line {mark.line + 1}" if mark is not None else ""
         reason = getattr(e, "problem", None) or str(e).strip().splitlines()[0]
         raise ConfigError(f"{p}: not valid YAML{line}: {reason}") from None
-
-
-@functools.cache
-def ale_games() -> frozenset[str]:
-    """The ROM ids ale_py ships (read once)."""
-    from ale_py import roms
-
-    return frozenset(roms.get_all_rom_ids())
-
-
-def ale_name(game: str) -> str:
-    """The snake_case ROM id an ALE spelling names: pong, Pong, ALE/Pong-v5, PongNoFrameskip-v4
-    and PongDeterministic-v4 all give 'pong'; SpaceInvaders gives 'space_invaders'. Pure string
-    work: whether the ROM exists is `canonical_game`'s question."""
-    name = game.strip()
-    name = name.removeprefix("ALE/")
-    name = re.sub(r"-v\d+$", "", name)
-    name = re.sub(r"(NoFrameskip|Deterministic)$", "", name)
-    return re.sub(r"(?<=[a-z0-9])(?=[A-Z])", "_", name).lower()
-
-
-def canonical_game(game: str, where: str = "params.yaml: ") -> str:
-    """env.game in the one spelling the stages use: the snake_case ROM id of an ALE game (frames),
-    or a registered gymnasium id of another task (vector states, kept as written). Anything else
-    is refused with the closest names."""
-    ale = ale_name(game)
-    if ale in ale_games():
-        return ale
-    if re.search(r"-v\d+$", game) and not game.startswith("ALE/"):
-        import gymnasium as gym
-
-        try:
-            gym.spec(game)
-            return game
-        except gym.error.Error:
-            pass
-    close = difflib.get_close_matches(ale, sorted(ale_games()), n=3)
-    hint = (f" (did you mean {', '.join(close)}?)" if close
-            else " (an ALE ROM id such as pong, or a gymnasium id such as CartPole-v1)")
-    raise ConfigError(f"{where}env.game: unknown game {game!r}{hint}")
-
-
-def is_vector_game(game: str) -> bool:
-    """A gymnasium id (CartPole-v1) names a vector-state task; an ALE ROM id (pong) a frame one.
-    Takes the canonical spelling (`canonical_game`)."""
-    return "-v" in game
-
-
-def check_state_format(params: Params, where: str = "params.yaml: ") -> Params:
-    """Refuse a transform, generator or frame-only key that does not fit env.game's state format."""
-    vectors = is_vector_game(params.env.game)
-    kind = "vector states" if vectors else "frames"
-    transforms = VECTOR_TRANSFORMS if vectors else TRANSFORMS
-    generators = VECTOR_GENERATORS if vectors else FRAME_GENERATORS
-    if params.target.transform not in transforms:
-        raise ConfigError(f"{where}target.transform: {params.target.transform!r} does not apply to "
-                          f"{kind} of env.game {params.env.game!r} (use {', '.join(transforms)})")
-    if params.correspondence.generator not in generators:
-        raise ConfigError(f"{where}correspondence.generator: {params.correspondence.generator!r} does "
-                          f"not apply to {kind} of env.game {params.env.game!r} "
-                          f"(use {', '.join(generators)})")
-    if vectors and params.correspondence.cycle_change_weight > 0.0:
-        raise ConfigError(f"{where}correspondence.cycle_change_weight: weights the pixels that move "
-                          "within a frame stack; vector states have none (use 0)")
-    if vectors and params.correspondence.cycle_quantize:
-        raise ConfigError(f"{where}correspondence.cycle_quantize: rounds to the grey levels of a frame; "
-                          "vector states have none (use false)")
-    if vectors and params.correspondence.framewise:
-        raise ConfigError(f"{where}correspondence.framewise: maps the frames of a stack; vector states "
-                          "have none (use false)")
-    c = params.correspondence
-    if c.cycle_noise > 0.0 and not c.cycle_quantize:
-        raise ConfigError(f"{where}correspondence.cycle_noise: is added before the cycle's rounding; "
-                          "set correspondence.cycle_quantize: true, or use 0")
-    if vectors and params.source.algo != "pqn":
-        raise ConfigError(f"{where}source.algo: {params.source.algo!r} replays frame stacks; "
-                          "vector states learn with pqn")
-    return params
-
-
-def load_params(path: str | Path = "params.yaml") -> Params:
-    """Read and validate the whole params file."""
-    data = read_yaml(path)
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: must be a mapping of keys, got {type(data).__name__}")
-    where = f"{Path(path).name}: "
-    params = parse(Params, data, where)
-    env = dataclasses.replace(params.env, game=canonical_game(params.env.game, where))
-    return check_state_format(dataclasses.replace(params, env=env), where)
 
 
 def section_dict(cfg: Any) -> dict[str, Any]:

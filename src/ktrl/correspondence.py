@@ -8,13 +8,10 @@ updates, argmax_a Q_S(G_T(s), a) plays the target task and the best G_T so far i
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import math
 import sys
-from collections.abc import Iterator
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -23,7 +20,8 @@ from torch import nn
 
 from ktrl.checkpoint import Checkpointer, saved_on_interrupt
 from ktrl.config import CorrespondenceConfig, Params
-from ktrl.frame_cache import FrameCache, single_frame_map
+from ktrl.formats.base import StateFormat
+from ktrl.formats.registry import state_format
 from ktrl.gan_losses import (
     GanMode,
     QLossMode,
@@ -35,71 +33,13 @@ from ktrl.gan_losses import (
     quantize,
     weighted_sum,
 )
-from ktrl.gan_networks import (
-    FramewiseGenerator,
-    ResnetGenerator,
-    ResnetRotationGenerator,
-    RotationGenerator,
-    init_weights,
-    set_fp32_output,
-)
 from ktrl.image_pool import ImagePool
-from ktrl.images import frames_grid
-from ktrl.modelio import load_module, save_module
-from ktrl.networks import to_unit
 from ktrl.play import Transitions, play_games
 from ktrl.progress import LearningLog
 from ktrl.q_views import PreciseQ
-from ktrl.state_format import FRAMES, StateFormat, state_format
-from ktrl.vector_networks import LinearGenerator, MLPGenerator
+from ktrl.unit_range import to_unit
 
 TERMS = ("gan", "cyc", "q", "m", "f")
-
-
-def build_generator(kind: str, filters: int, blocks: int, dim: int | None = None,
-                    hidden: int | None = None, downsampling: int = 2, framewise: bool = False) -> nn.Module:
-    """A generator of the given kind; nothing in it is set from the target transform. Frame
-    generators use `filters`, `blocks`, `downsampling` and `framewise`, vector generators (linear,
-    mlp) `dim` and `hidden`. A ResNet's last layer runs in fp32 (see `gan_networks`)."""
-    if kind in ("linear", "mlp"):
-        if dim is None or hidden is None:
-            raise ValueError(f"generator {kind!r} needs dim and hidden")
-        g = LinearGenerator(dim) if kind == "linear" else MLPGenerator(dim, hidden)
-        g.arch = {"kind": kind, "filters": filters, "blocks": blocks, "dim": dim, "hidden": hidden}
-        return g
-    if kind == "rotation":
-        g: nn.Module = RotationGenerator()
-    elif kind == "resnet":
-        g = (FramewiseGenerator(filters, blocks, downsampling=downsampling, out_fp32=True) if framewise
-             else ResnetGenerator(4, 4, filters, blocks, downsampling=downsampling, out_fp32=True))
-        init_weights(g)
-    elif kind == "resnet_rotation":
-        g = ResnetRotationGenerator(4, filters, blocks, downsampling=downsampling, framewise=framewise,
-                                    out_fp32=True)
-        init_weights(g.resnet)
-    else:
-        raise ValueError(f"unknown generator {kind!r}")
-    g.arch = {"kind": kind, "filters": filters, "blocks": blocks}
-    if kind != "rotation":
-        g.arch.update(downsampling=downsampling, framewise=framewise)
-    return g
-
-
-G_FORMAT = "ktrl.generator/1"
-
-
-def save_generator(path: str | Path, g_t: nn.Module, meta: dict[str, Any]) -> None:
-    save_module(path, G_FORMAT, g_t, meta)
-
-
-def load_generator(path: str | Path, device: torch.device | str = "cpu") -> nn.Module:
-    return load_module(path, G_FORMAT, build_generator, "learn_correspondence", device)[0]
-
-
-def rotation_of(g: nn.Module) -> RotationGenerator | None:
-    if isinstance(g, RotationGenerator):
-        return g
-    return getattr(g, "rotation", None)
 
 
 @dataclass
@@ -116,8 +56,8 @@ class Models:
         return [self.d_s, self.d_t]
 
 
-def make_models(cfg: CorrespondenceConfig, device: torch.device, fmt: StateFormat = FRAMES,
-                obs_shape: tuple[int, ...] = (4, 84, 84)) -> Models:
+def make_models(cfg: CorrespondenceConfig, device: torch.device, fmt: StateFormat,
+                obs_shape: tuple[int, ...]) -> Models:
     """G_S, G_T, D_S, D_T of the state format, built in that order (one RNG stream)."""
     g_s, g_t = fmt.generator(cfg, obs_shape), fmt.generator(cfg, obs_shape)
     d_s, d_t = fmt.discriminator(cfg, obs_shape), fmt.discriminator(cfg, obs_shape)
@@ -256,17 +196,15 @@ def update(models: Models, opts: tuple[torch.optim.Optimizer, ...], pools: tuple
     return out
 
 
-def transfer_policy(q_net: nn.Module, g_t: nn.Module, device: torch.device):
-    """argmax_a Q_S(G_T(s), a) on raw target observations, every network in eval mode. A
-    generator that maps each frame alone maps each frame once (`FrameCache`); call it once per step
-    of the same environments."""
-    frame_map = single_frame_map(g_t)
-    cache = FrameCache(frame_map, device) if frame_map is not None else None
+def transfer_policy(q_net: nn.Module, g_t: nn.Module, device: torch.device, fmt: StateFormat):
+    """argmax_a Q_S(G_T(s), a) on raw target observations, every network in eval mode; G_T as the
+    format maps a stream of steps (`StateFormat.stream_map`: a frame-wise generator maps each
+    frame once). Call it once per step of the same environments."""
+    mapped = fmt.stream_map(g_t, device)
 
     def act(obs: np.ndarray) -> np.ndarray:
         with torch.no_grad():
-            mapped = cache(obs) if cache is not None else g_t(to_unit(torch.from_numpy(obs).to(device)))
-            return q_net(mapped).argmax(1).cpu().numpy()
+            return q_net(mapped(obs)).argmax(1).cpu().numpy()
 
     return act
 
@@ -277,12 +215,12 @@ def evaluate_transfer(q_net: nn.Module, g_t: nn.Module, params: Params, games: i
     g_t.eval()
     fmt = state_format(params.env)
     with fmt.open_envs(params.env, min(num_envs, games), seed, params.target) as envs:
-        scores = play_games(envs, transfer_policy(q_net, g_t, device), games)
+        scores = play_games(envs, transfer_policy(q_net, g_t, device, fmt), games)
     g_t.train(was_training)
     return scores
 
 
-def search_angle(models: Models, batch: Batch, q: PreciseQ, env_model: nn.Module,
+def search_angle(models: Models, fmt: StateFormat, batch: Batch, q: PreciseQ, env_model: nn.Module,
                  loss: LossSettings, candidates: int, rng: np.random.Generator,
                  noise: torch.Generator | None = None) -> list[float]:
     """Start the rotation layers where the RL terms are lowest, found from the data.
@@ -305,9 +243,9 @@ def search_angle(models: Models, batch: Batch, q: PreciseQ, env_model: nn.Module
     # G_S's angle, searched next with G_T's fixed, is scored on every RL term.
     scored = {"g_t": {"m": rl["m"]} if rl.get("m", 0.0) > 0.0 else rl, "g_s": rl}
     first: list[float] = []
-    with rotation_alone(models):
+    with fmt.angle_search(models.generators()):
         for name in ("g_t", "g_s"):
-            rot = rotation_of(getattr(models, name))
+            rot = fmt.angle_layer(getattr(models, name))
             if rot is None:
                 continue
             losses = []
@@ -321,22 +259,6 @@ def search_angle(models: Models, batch: Batch, q: PreciseQ, env_model: nn.Module
     return first
 
 
-@contextlib.contextmanager
-def rotation_alone(models: Models) -> Iterator[None]:
-    """Within: a ResNet-then-rotation generator is its rotation layer alone (its ResNet part
-    skipped), so that the angle search scores angles, not what an untrained ResNet makes of the
-    frames. Measured on rot90 (frame-wise ResNet, 32 transitions): scored through the untrained
-    ResNet the search chose 18.9 degrees, next to the local minimum at 0."""
-    parts = [(g, g.resnet) for g in (models.g_t, models.g_s) if isinstance(g, ResnetRotationGenerator)]
-    try:
-        for g, _ in parts:
-            g.resnet = nn.Identity()
-        yield
-    finally:
-        for g, resnet in parts:
-            g.resnet = resnet
-
-
 @dataclass
 class CorrespondenceOutcome:
     best_g_t: nn.Module
@@ -344,21 +266,6 @@ class CorrespondenceOutcome:
     eval_curve: list[dict[str, Any]]
     loss_curve: list[dict[str, Any]]
     strips: list[tuple[int, np.ndarray]] = field(default_factory=list)
-
-
-def frames_strip(g_t: nn.Module, frames_t: torch.Tensor) -> np.ndarray:
-    """Target frames (top row) above their mapped frames G_T(s) (bottom row), newest frame of
-    each stack, as one uint8 image."""
-    was_training = g_t.training
-    g_t.eval()
-    with torch.no_grad():
-        mapped = g_t(frames_t)
-    g_t.train(was_training)
-
-    def row(x: torch.Tensor) -> np.ndarray:
-        return (x[:, -1].float().clamp(0, 1) * 255).round().byte().cpu().numpy()
-
-    return frames_grid([row(frames_t), row(mapped)])
 
 
 def learn_correspondence(params: Params, q_net: nn.Module, env_model: nn.Module, mem_s: Transitions,
@@ -376,7 +283,7 @@ def learn_correspondence(params: Params, q_net: nn.Module, env_model: nn.Module,
     for frozen in (q_net, env_model):
         frozen.eval().requires_grad_(False)
     q = PreciseQ(q_net)
-    set_fp32_output(env_model)
+    fmt.fp32_output(env_model)
     models = make_models(cfg, device, fmt, mem_t.obs.shape[1:])
     fmt.prepare_generators(models.g_s, models.g_t, mem_s, mem_t)
     opts = make_optimizers(models, cfg)
@@ -399,7 +306,8 @@ def learn_correspondence(params: Params, q_net: nn.Module, env_model: nn.Module,
         print(f"resuming from checkpoint at step {state['step']}", file=sys.stderr)
     else:
         search = sample_batch(mem_s, mem_t, cfg.search_batch, rng, device)
-        state["search"] = search_angle(models, search, q, env_model, loss, cfg.angle_candidates, rng, noise)
+        state["search"] = search_angle(models, fmt, search, q, env_model, loss, cfg.angle_candidates, rng,
+                                       noise)
     if progress:
         log.start_bar("learn_correspondence")
     last_save = log.seconds
@@ -427,7 +335,7 @@ def learn_correspondence(params: Params, q_net: nn.Module, env_model: nn.Module,
                 sums[k] += v
             count += 1
             state["step"] = step = step + 1
-            rot = rotation_of(models.g_t)
+            rot = fmt.angle_layer(models.g_t)
             extra = {"angle": rot.degrees} if rot is not None else {}
             if step % cfg.log_every == 0 or step == cfg.steps:
                 state["loss_curve"].append({"step": step, **{k: round(v / count, 6) for k, v in sums.items()},
@@ -462,7 +370,7 @@ def learn_correspondence(params: Params, q_net: nn.Module, env_model: nn.Module,
         **{f"final_loss_{k}": final[k] for k in (*TERMS, "d")},
     }
     metrics.update(fmt.mapping_metrics(best, mem_t, attrs_t or {}, device))
-    rot = rotation_of(best)
+    rot = fmt.angle_layer(best)
     if rot is not None:
         metrics["angle_degrees"] = round(rot.degrees, 3)
         metrics["angle_search_candidates"] = len(state.get("search", []))

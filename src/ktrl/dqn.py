@@ -15,9 +15,10 @@ from torch import nn
 
 from ktrl.checkpoint import Checkpointer, saved_on_interrupt
 from ktrl.config import EnvConfig, SourceConfig, TargetConfig
-from ktrl.envs import AtariEnvs, EpisodeTracker
+from ktrl.envs import EpisodeTracker
+from ktrl.formats.frames.envs import AtariEnvs
+from ktrl.formats.frames.networks import QNetwork
 from ktrl.losses import huber_loss, td_target
-from ktrl.networks import QNetwork
 from ktrl.pqn import TrainResult
 from ktrl.progress import LearningLog, linear_schedule
 from ktrl.replay import ReplayMemory

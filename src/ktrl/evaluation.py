@@ -22,9 +22,9 @@ from torch import nn
 from ktrl.checkpoint import Checkpointer
 from ktrl.config import Params, TargetConfig
 from ktrl.correspondence import transfer_policy
+from ktrl.formats.registry import state_format
 from ktrl.play import Policy, epsilon_greedy, greedy_policy, play_games, random_policy
 from ktrl.progress import Progress
-from ktrl.state_format import state_format
 
 POLICIES = ("transfer", "random", "no_correspondence", "source")
 
@@ -65,8 +65,9 @@ def evaluate_policies(params: Params, q_net: nn.Module, g_t: nn.Module, device: 
         return lambda n_actions, rng: epsilon_greedy(policy, eps, n_actions, rng)
 
     q_policy = greedy_policy(q_net, device)
+    fmt = state_format(params.env)
     plays = {
-        "transfer": (target, greedy(transfer_policy(q_net, g_t, device))),
+        "transfer": (target, greedy(transfer_policy(q_net, g_t, device, fmt))),
         "random": (target, random_policy),
         "no_correspondence": (target, greedy(q_policy)),
         "source": (None, greedy(q_policy)),

@@ -24,11 +24,12 @@ from torch import nn
 
 from ktrl.checkpoint import Checkpointer
 from ktrl.config import Params, SourceConfig
+from ktrl.dqn import train_dqn
 from ktrl.envs import Envs, Step
-from ktrl.frame_cache import FrameCache, single_frame_map
-from ktrl.networks import to_unit
-from ktrl.pqn import TrainResult
-from ktrl.state_format import StateFormat, state_format
+from ktrl.formats.base import StateFormat
+from ktrl.formats.registry import state_format
+from ktrl.pqn import TrainResult, train_pqn
+from ktrl.unit_range import to_unit
 
 Arm = Literal["transfer", "naive", "scratch"]
 ARMS: tuple[Arm, ...] = ("transfer", "naive", "scratch")
@@ -49,12 +50,11 @@ class MappedEnvs:
         for w in self.g.parameters():
             w.requires_grad_(False)
         self.num_envs, self.n_actions, self.obs_shape = envs.num_envs, envs.n_actions, envs.obs_shape
-        frame_map = single_frame_map(self.g)  # the observations of each step: each frame mapped once
-        self.stream = FrameCache(frame_map, device) if frame_map is not None else None
+        self.stream = fmt.stream_map(self.g, device)  # the observations of each step, in order
 
     def map(self, obs: np.ndarray, stream: bool = False) -> np.ndarray:
         with torch.no_grad(), torch.autocast(self.device.type, enabled=False):
-            if stream and self.stream is not None:
+            if stream:
                 mapped = self.stream(obs)
             else:
                 mapped = self.g(to_unit(torch.from_numpy(obs).to(self.device)))
@@ -110,10 +110,7 @@ def finetune(params: Params, arm: Arm, device: torch.device, ckpt: Checkpointer,
              progress: bool = True) -> TrainResult:
     """Learn on the target task from the arm's starting network; the curve has games played."""
     cfg = arm_settings(params, arm)
-    if cfg.algo == "pqn":
-        from ktrl.pqn import train_pqn as train
-    else:
-        from ktrl.dqn import train_dqn as train
+    train = train_pqn if cfg.algo == "pqn" else train_dqn
     net, wrap = arm_start(arm, q_source, g_target, device, state_format(params.env))
     return train(cfg, params.env, params.seed + 20_000, device, ckpt, progress, net=net,
                  target_task=params.target, wrap_envs=wrap)

@@ -19,6 +19,7 @@ from zarr.codecs import BloscCodec
 
 from ktrl import __version__
 from ktrl.errors import KtError
+from ktrl.formats.registry import format_named
 from ktrl.io import atomic_path
 from ktrl.play import Transitions
 
@@ -29,12 +30,7 @@ REQUIRED_ATTRS = ("format", "state_format", "env", "transform", "policy", "epsil
 
 def schema(attrs: dict[str, Any]) -> dict[str, tuple[np.dtype, tuple[int, ...]]]:
     """dtype and per-transition shape of every array, for the store's state format."""
-    if attrs.get("state_format") == "vectors":
-        state = (np.dtype(np.float32), (int(attrs["obs_dim"]),))
-    elif attrs.get("state_format") == "frames":
-        state = (np.dtype(np.uint8), (4, 84, 84))
-    else:
-        raise ValueError(f"unknown state_format {attrs.get('state_format')!r}")
+    state = format_named(attrs.get("state_format")).state_schema(attrs)
     return {"obs": state, "action": (np.dtype(np.int64), ()), "reward": (np.dtype(np.float32), ()),
             "next_obs": state, "terminated": (np.dtype(bool), ()), "truncated": (np.dtype(bool), ())}
 
@@ -78,16 +74,17 @@ def read_memory(path: str | Path, expect: dict[str, Any] | None = None) -> tuple
             raise StoreError(f"{p}: attribute {key!r} missing")
     if attrs["format"] != FORMAT:
         raise StoreError(f"{p}: attribute 'format' is {attrs['format']!r}, expected {FORMAT!r}")
-    if attrs["state_format"] not in ("frames", "vectors") or (
-            attrs["state_format"] == "vectors" and not isinstance(attrs.get("obs_dim"), int)):
-        raise StoreError(f"{p}: attribute 'state_format' is {attrs['state_format']!r} "
-                         "(expected 'frames', or 'vectors' with an integer 'obs_dim')")
+    try:
+        arrays_expected = schema(attrs)
+    except (ValueError, KeyError, TypeError) as e:
+        raise StoreError(f"{p}: attribute 'state_format' is {attrs['state_format']!r}, which does not "
+                         f"describe its states ({e})") from None
     for key, value in (expect or {}).items():
         if attrs.get(key) != value:
             raise StoreError(f"{p}: attribute {key!r} is {attrs.get(key)!r}, expected {value!r}")
     arrays: dict[str, np.ndarray] = {}
     n = None
-    for name, (dtype, shape) in schema(attrs).items():
+    for name, (dtype, shape) in arrays_expected.items():
         if name not in group:
             raise StoreError(f"{p}: array {name!r} missing")
         arr = group[name]

@@ -1,4 +1,5 @@
-"""Model files: weights with the constructor arguments that rebuild the network.
+"""Model files: weights with the constructor arguments that rebuild the network. Which file
+formats exist, and which network each rebuilds, is the state formats' (`formats.registry`).
 
 A file is a dict {"format", "arch", "meta", "state_dict"} saved by torch; loading checks the format
 and that the weights fit the recorded architecture, and says in one line what is wrong."""
@@ -14,12 +15,8 @@ from torch import nn
 
 from ktrl.errors import KtError
 from ktrl.io import atomic_path
-from ktrl.networks import QNetwork
-from ktrl.vector_networks import MLPQNetwork
 
 M = TypeVar("M", bound=nn.Module)
-Q_FORMAT = "ktrl.qnetwork/1"
-MLP_Q_FORMAT = "ktrl.mlp_qnetwork/1"
 
 
 def save_module(path: str | Path, fmt: str, module: nn.Module, meta: dict[str, Any]) -> None:
@@ -50,12 +47,3 @@ def load_module(path: str | Path, fmt: str | dict[str, Callable[..., M]], build:
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise KtError(f"{p}: weights do not fit the recorded architecture: {first}") from None
     return module.to(device).eval(), dict(state.get("meta", {}))
-
-
-def save_qnetwork(path: str | Path, net: nn.Module, meta: dict[str, Any]) -> None:
-    save_module(path, MLP_Q_FORMAT if isinstance(net, MLPQNetwork) else Q_FORMAT, net, meta)
-
-
-def load_qnetwork(path: str | Path, device: torch.device | str = "cpu") -> tuple[nn.Module, dict]:
-    """The CNN Q-network of frames or the MLP one of vector states, whichever the file holds."""
-    return load_module(path, {Q_FORMAT: QNetwork, MLP_Q_FORMAT: MLPQNetwork}, None, "train_source", device)

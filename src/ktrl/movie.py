@@ -15,13 +15,14 @@ import numpy as np
 import torch
 from torch import nn
 
+from ktrl.cli import run_stage, stage_parser
 from ktrl.config import Params
 from ktrl.envs import EpisodeTracker
 from ktrl.errors import KtError
-from ktrl.frame_cache import FrameCache, single_frame_map
+from ktrl.formats.registry import load_generator, load_qnetwork, state_format
 from ktrl.images import frames_grid, labelled
 from ktrl.io import atomic_path
-from ktrl.networks import to_unit
+from ktrl.params import load_params
 
 MOVIE = Path("metrics/figures/report/transfer.gif")
 
@@ -31,16 +32,14 @@ def record_transfer(params: Params, q_net: nn.Module, g_t: nn.Module, device: to
     """Play one game of the target task (at most `steps` agent steps) with evaluate's epsilon.
     Returns one picture per step, the newest target frame (left) beside G_T of it (right), and
     the score after that step."""
-    from ktrl.state_format import state_format
-
     fmt = state_format(params.env)
-    if fmt.name != "frames":
-        raise KtError(f"env.game {params.env.game!r}: the movie shows frames, this task has vector states")
+    if not fmt.pictured:
+        raise KtError(f"env.game {params.env.game!r}: the movie shows pictures of states; "
+                      f"{fmt.kind_words} have none")
     q_net.eval()
     g_t.eval()
     rng = np.random.default_rng(seed)
-    frame_map = single_frame_map(g_t)
-    cache = FrameCache(frame_map, device) if frame_map is not None else None
+    mapped_stream = fmt.stream_map(g_t, device)
     pictures, scores = [], []
     points = [0, 0]  # the agent's, the opponent's
     with fmt.open_envs(params.env, 1, seed, params.target) as envs:
@@ -48,12 +47,11 @@ def record_transfer(params: Params, q_net: nn.Module, g_t: nn.Module, device: to
         tracker = EpisodeTracker(1)
         for _ in range(steps):
             with torch.no_grad():
-                mapped = cache(obs) if cache is not None else g_t(to_unit(torch.from_numpy(obs).to(device)))
+                mapped = mapped_stream(obs)
                 action = q_net(mapped).argmax(1).cpu().numpy()
             if rng.random() < params.evaluate.epsilon:
                 action = rng.integers(0, envs.n_actions, 1)
-            seen = obs[0, -1]
-            made = (mapped[0, -1].float().clamp(0, 1) * 255).round().byte().cpu().numpy()
+            seen, made = fmt.state_picture(obs[0]), fmt.state_picture(mapped[0])
             step = envs.step(action.astype(np.int64))
             reward = float(step.reward[0])
             points[0] += reward > 0
@@ -79,9 +77,6 @@ def save_gif(path: str | Path, pictures: list[np.ndarray], captions: list[str], 
 def write_movie(params: Params, q_source: str | Path, g_target: str | Path, path: str | Path = MOVIE,
                 steps: int = 600, device: str = "cpu") -> Path:
     """The GIF of Q_S∘G_T playing params' target task."""
-    from ktrl.correspondence import load_generator
-    from ktrl.modelio import load_qnetwork
-
     dev = torch.device(device)
     q_net, _ = load_qnetwork(q_source, dev)
     g_t = load_generator(g_target, dev)
@@ -91,9 +86,6 @@ def write_movie(params: Params, q_source: str | Path, g_target: str | Path, path
 
 
 def main(argv: list[str] | None = None) -> None:
-    from ktrl.cli import run_stage, stage_parser
-    from ktrl.config import load_params
-
     def run(args_: list[str] | None) -> None:
         parser = stage_parser(__doc__)
         parser.add_argument("--q-source", default="models/q_source.pt")

@@ -20,9 +20,9 @@ from torch import nn
 from ktrl.checkpoint import Checkpointer, saved_on_interrupt
 from ktrl.config import EnvConfig, SourceConfig, TargetConfig
 from ktrl.envs import Envs, EpisodeTracker
+from ktrl.formats.registry import state_format
 from ktrl.losses import q_lambda_returns
 from ktrl.progress import LearningLog, linear_schedule
-from ktrl.state_format import state_format
 
 
 @dataclass

@@ -13,7 +13,8 @@ import copy
 from pathlib import Path
 from typing import Any
 
-from ktrl.config import Params, check_state_format, parse, read_yaml
+from ktrl.config import Params, parse, read_yaml
+from ktrl.formats.registry import check_params
 
 PRESETS: dict[str, dict[str, Any]] = {
     "cartpole": {
@@ -83,7 +84,7 @@ def apply(params: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
 def preset_params(name: str, path: str | Path = "params.yaml") -> Params:
     """params.yaml with the preset applied, validated."""
     data = apply(read_yaml(path), PRESETS[name])
-    return check_state_format(parse(Params, data, f"{Path(path).name} + preset {name}: "))
+    return check_params(parse(Params, data, f"{Path(path).name} + preset {name}: "))
 
 
 def flags(name: str) -> list[str]:

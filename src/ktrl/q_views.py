@@ -13,16 +13,15 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from ktrl.networks import QNetwork, to_unit
-from ktrl.vector_networks import MLPQNetwork
+from ktrl.unit_range import to_unit
 
 
 def body_and_head(q_net: nn.Module) -> tuple[nn.Sequential, nn.Module]:
-    if isinstance(q_net, QNetwork):
-        return q_net.features, q_net.head
-    if isinstance(q_net, MLPQNetwork):
-        return q_net.net[:-1], q_net.net[-1]
-    raise TypeError(f"no body and head known for {type(q_net).__name__}")
+    """A Q-network's body and its last linear layer (every format's Q-network has `body_and_head`)."""
+    split = getattr(q_net, "body_and_head", None)
+    if split is None:
+        raise TypeError(f"no body and head known for {type(q_net).__name__}")
+    return split()
 
 
 class PreciseQ(nn.Module):

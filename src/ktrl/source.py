@@ -11,8 +11,10 @@ from torch import nn
 
 from ktrl.checkpoint import Checkpointer
 from ktrl.config import Params
+from ktrl.dqn import train_dqn
+from ktrl.formats.registry import state_format
 from ktrl.play import epsilon_greedy, greedy_policy, play_games
-from ktrl.state_format import state_format
+from ktrl.pqn import train_pqn
 
 
 @dataclass
@@ -34,10 +36,7 @@ def evaluate_q(net: nn.Module, params: Params, games: int, epsilon: float, num_e
 def train_source(params: Params, device: torch.device, ckpt: Checkpointer,
                  progress: bool = True) -> SourceOutcome:
     cfg = params.source
-    if cfg.algo == "pqn":
-        from ktrl.pqn import train_pqn as train
-    else:
-        from ktrl.dqn import train_dqn as train
+    train = train_pqn if cfg.algo == "pqn" else train_dqn
     result = train(cfg, params.env, params.seed, device, ckpt, progress)
     train_seconds = result.log.seconds
     # Evaluation seeds differ from training seeds: the agent is measured on games it never saw.

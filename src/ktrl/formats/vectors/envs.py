@@ -19,9 +19,10 @@ from typing import NamedTuple
 import gymnasium as gym
 import numpy as np
 
-from ktrl.config import VECTOR_TRANSFORMS
 from ktrl.envs import Step
 from ktrl.errors import KtError
+
+TRANSFORMS = ("identity", "orthogonal", "signed_permutation", "affine")
 
 
 def check_classic_game(game: str) -> gym.envs.registration.EnvSpec:
@@ -65,9 +66,9 @@ class VectorMap(NamedTuple):
 
 def vector_map(name: str, dim: int, seed: int) -> VectorMap:
     """The target map `name` of a `dim`-dimensional state, drawn from `seed` alone."""
-    if name not in VECTOR_TRANSFORMS:
+    if name not in TRANSFORMS:
         raise KtError(f"target.transform: {name!r} is not a vector-state transform "
-                      f"(known: {', '.join(VECTOR_TRANSFORMS)})")
+                      f"(known: {', '.join(TRANSFORMS)})")
     rng = np.random.default_rng(seed)
     offset = np.zeros(dim)
     if name == "identity":

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ktrl.vector_envs import VectorMap
+from ktrl.formats.vectors.envs import VectorMap
 
 
 def composite_map(g_t: nn.Module, obs_t: np.ndarray, target_map: VectorMap,

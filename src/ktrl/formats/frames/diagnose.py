@@ -1,7 +1,7 @@
 """Diagnosis of the correspondence learner on trained Q_S, F_S and memories (frame tasks): what each
 loss term pushes, what a discriminator can tell apart, and what L_Q can resolve.
 
-    python -m ktrl.diagnose [--params params.yaml] [--disc-steps 300]
+    python -m ktrl.formats.frames.diagnose [--params params.yaml] [--disc-steps 300]
 
 It prints three things, at the params' correspondence settings:
 1. the gradient norm on G_T's weights of each weighted loss term at the start of learning (after
@@ -29,7 +29,7 @@ import torch
 from torch import nn
 
 from ktrl.cli import run_stage, stage_parser
-from ktrl.config import Params, load_params
+from ktrl.config import Params
 from ktrl.correspondence import (
     LossSettings,
     discriminator_loss,
@@ -38,16 +38,16 @@ from ktrl.correspondence import (
     sample_batch,
     search_angle,
 )
-from ktrl.env_model import load_env_model
-from ktrl.envs import apply_transform, inverse_transform
 from ktrl.errors import KtError
-from ktrl.gan_networks import set_fp32_output
+from ktrl.formats.frames.envs import apply_transform, inverse_transform
+from ktrl.formats.frames.format import FRAMES
+from ktrl.formats.frames.generators import set_fp32_output
+from ktrl.formats.registry import load_env_model, load_qnetwork, state_format
 from ktrl.memory import read_memory
-from ktrl.modelio import load_qnetwork
-from ktrl.networks import to_unit
+from ktrl.params import load_params
 from ktrl.play import Transitions
 from ktrl.q_views import PreciseQ
-from ktrl.state_format import FRAMES, state_format
+from ktrl.unit_range import to_unit
 
 
 def term_gradients(params: Params, q_net: nn.Module, env_model: nn.Module, mem_s: Transitions,
@@ -59,8 +59,8 @@ def term_gradients(params: Params, q_net: nn.Module, env_model: nn.Module, mem_s
     loss = LossSettings.of(params)
     models = make_models(cfg, device, FRAMES, mem_t.obs.shape[1:])
     q = PreciseQ(q_net)
-    search_angle(models, sample_batch(mem_s, mem_t, cfg.search_batch, rng, device), q, env_model, loss,
-                 cfg.angle_candidates, rng)
+    search_angle(models, FRAMES, sample_batch(mem_s, mem_t, cfg.search_batch, rng, device), q, env_model,
+                 loss, cfg.angle_candidates, rng)
     params_g = [p for p in models.g_t.parameters()]
     sums: dict[str, float] = {}
     for _ in range(batches):

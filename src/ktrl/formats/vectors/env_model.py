@@ -17,11 +17,12 @@ import torch.nn.functional as F
 from torch import nn
 
 from ktrl.checkpoint import Checkpointer
-from ktrl.env_model import EnvModelSettings, env_model_metrics, resume_epochs, save_epoch, split_indices
+from ktrl.config import EnvModelConfig
+from ktrl.env_model_fit import env_model_metrics, fit_epochs, split_indices
+from ktrl.formats.vectors.networks import mlp
 from ktrl.play import Transitions
-from ktrl.vector_networks import _mlp
 
-VECTOR_FORMAT = "ktrl.vector_env_model/1"
+FORMAT = "ktrl.vector_env_model/1"
 
 
 class VectorEnvModel(nn.Module):
@@ -31,7 +32,7 @@ class VectorEnvModel(nn.Module):
         super().__init__()
         self.arch = {"n_actions": n_actions, "dim": dim, "hidden": hidden}
         self.n_actions = n_actions
-        self.net = _mlp([dim + n_actions, hidden, hidden, dim], nn.ReLU)
+        self.net = mlp([dim + n_actions, hidden, hidden, dim], nn.ReLU)
         self.register_buffer("state_mean", torch.zeros(dim))
         self.register_buffer("state_std", torch.ones(dim))
         self.register_buffer("delta_std", torch.ones(dim))
@@ -68,40 +69,28 @@ def evaluate_vector_env_model(model: VectorEnvModel, data: Transitions, idx: np.
             "sensitivity": float((pred_other - pred).abs().mean())}
 
 
-def train_vector_env_model(data: Transitions, n_actions: int, cfg: EnvModelSettings, hidden: int,
-                           device: torch.device, seed: int,
-                           ckpt: Checkpointer | None = None) -> tuple[VectorEnvModel, dict[str, Any]]:
-    """Fit F with Adam and squared error on the normalised change; L1 on the held-out split.
-    With `ckpt`, the state after every epoch is saved and a killed run resumes from it."""
+def train_vector_env_model(data: Transitions, n_actions: int, cfg: EnvModelConfig, device: torch.device,
+                           seed: int, ckpt: Checkpointer | None = None
+                           ) -> tuple[VectorEnvModel, dict[str, Any]]:
+    """Fit F (cfg.hidden units) with squared error on the normalised change; L1 on the held-out
+    split (`fit_epochs`: checkpoints, resume)."""
     rng = np.random.default_rng(seed)
     torch.manual_seed(seed)
     train_idx, val_idx = split_indices(len(data.action), cfg.val_fraction, rng)
-    model = VectorEnvModel(n_actions, data.obs.shape[1], hidden)
+    model = VectorEnvModel(n_actions, data.obs.shape[1], cfg.hidden)
     model.fit_scales(data.obs[train_idx], data.next_obs[train_idx])
     model.to(device)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    total = cfg.epochs * max(1, len(train_idx) // cfg.batch_size)
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda i: 1.0 - i / max(1, total))
-    history, start = resume_epochs(ckpt, model, opt, sched, rng)
     obs_all, act_all = torch.from_numpy(data.obs), torch.from_numpy(data.action)
     next_all = torch.from_numpy(data.next_obs)
-    for epoch in range(start, cfg.epochs):
-        model.train()
-        perm = rng.permutation(train_idx)
-        running, count = 0.0, 0
-        for i in range(0, len(perm), cfg.batch_size):
-            b = torch.from_numpy(perm[i:i + cfg.batch_size])
-            obs, act = obs_all[b].to(device), act_all[b].to(device)
-            target = (next_all[b].to(device) - obs) / model.delta_std
-            loss = (model.delta(obs, act) - target).pow(2).mean()
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            sched.step()
-            running, count = running + float(loss.detach()) * len(b), count + len(b)
-        val = evaluate_vector_env_model(model, data, val_idx, rng)
-        history.append({"epoch": epoch + 1, "train_mse": running / max(1, count), "val_l1": val["l1"]})
-        save_epoch(ckpt, model, opt, sched, rng, history)
+
+    def batch_loss(b: np.ndarray) -> torch.Tensor:
+        i = torch.from_numpy(b)
+        obs, act = obs_all[i].to(device), act_all[i].to(device)
+        target = (next_all[i].to(device) - obs) / model.delta_std
+        return (model.delta(obs, act) - target).pow(2).mean()
+
+    history = fit_epochs(model, train_idx, cfg, rng, batch_loss,
+                         lambda: evaluate_vector_env_model(model, data, val_idx, rng), ckpt)
     final = evaluate_vector_env_model(model, data, val_idx, rng)
     metrics = env_model_metrics(final, train_idx, val_idx, history)
     return model.eval(), metrics

@@ -14,8 +14,8 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from ktrl.gan_networks import FramewiseGenerator, ResnetRotationGenerator, RotationGenerator
-from ktrl.networks import to_unit
+from ktrl.formats.frames.generators import FramewiseGenerator, ResnetRotationGenerator, RotationGenerator
+from ktrl.unit_range import to_unit
 
 
 def single_frame_map(g: torch.nn.Module) -> Callable[[torch.Tensor], torch.Tensor] | None:

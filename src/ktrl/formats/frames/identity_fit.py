@@ -7,7 +7,7 @@ the identity, then lets argmax_a Q_S(G(s), a) play the target task. A score near
 the network is able to draw the ball where Q_S needs it, so a failed Experiment 1 is the
 objective's, not the network's.
 
-    python -m ktrl.identity_fit --params P --memory M --updates 1200 --evals 3
+    python -m ktrl.formats.frames.identity_fit --params P --memory M --updates 1200 --evals 3
 """
 
 from __future__ import annotations
@@ -19,15 +19,17 @@ import numpy as np
 import torch
 
 from ktrl.cli import run_stage, stage_parser
-from ktrl.config import Params, load_params
-from ktrl.correspondence import build_generator, evaluate_transfer
+from ktrl.config import Params
+from ktrl.correspondence import evaluate_transfer
 from ktrl.errors import KtError
+from ktrl.formats.frames.format import FRAMES
+from ktrl.formats.frames.generators import build_generator
+from ktrl.formats.registry import load_qnetwork, state_format
 from ktrl.gan_losses import motion_weights
 from ktrl.memory import read_memory
-from ktrl.modelio import load_qnetwork
-from ktrl.networks import to_unit
+from ktrl.params import load_params
 from ktrl.play import Transitions
-from ktrl.state_format import FRAMES, state_format
+from ktrl.unit_range import to_unit
 
 
 @dataclass(frozen=True)

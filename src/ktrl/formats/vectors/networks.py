@@ -17,7 +17,7 @@ import torch
 from torch import nn
 
 
-def _mlp(sizes: list[int], act: type[nn.Module], layer_norm: bool = False) -> nn.Sequential:
+def mlp(sizes: list[int], act: type[nn.Module], layer_norm: bool = False) -> nn.Sequential:
     mods: list[nn.Module] = []
     for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
         mods.append(nn.Linear(a, b))
@@ -34,7 +34,11 @@ class MLPQNetwork(nn.Module):
     def __init__(self, n_actions: int, dim: int, hidden: int = 128, layer_norm: bool = True):
         super().__init__()
         self.arch = {"n_actions": n_actions, "dim": dim, "hidden": hidden, "layer_norm": layer_norm}
-        self.net = _mlp([dim, hidden, hidden, n_actions], nn.ReLU, layer_norm)
+        self.net = mlp([dim, hidden, hidden, n_actions], nn.ReLU, layer_norm)
+
+    def body_and_head(self) -> tuple[nn.Sequential, nn.Module]:
+        """Everything before the last linear layer, and that layer."""
+        return self.net[:-1], self.net[-1]
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.net(obs.float()).float()
@@ -71,13 +75,26 @@ class LinearGenerator(_VectorGenerator):
 
 class MLPGenerator(_VectorGenerator):
     def __init__(self, dim: int, hidden: int = 64):
-        super().__init__(dim, _mlp([dim, hidden, hidden, dim], nn.ReLU))
+        super().__init__(dim, mlp([dim, hidden, hidden, dim], nn.ReLU))
 
 
 class MLPDiscriminator(nn.Module):
     def __init__(self, dim: int, hidden: int = 64):
         super().__init__()
-        self.net = _mlp([dim, hidden, hidden, 1], lambda: nn.LeakyReLU(0.2))
+        self.net = mlp([dim, hidden, hidden, 1], lambda: nn.LeakyReLU(0.2))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x)
+
+
+GENERATORS = ("linear", "mlp")
+
+
+def build_generator(kind: str, dim: int, hidden: int, filters: int = 0, blocks: int = 0) -> nn.Module:
+    """A vector generator of `kind` (linear, mlp) on states of `dim` numbers; `filters` and `blocks`
+    are only recorded (the frame generators' keys, kept so that every G_T file has them)."""
+    if kind not in GENERATORS:
+        raise ValueError(f"unknown vector generator {kind!r}")
+    g = LinearGenerator(dim) if kind == "linear" else MLPGenerator(dim, hidden)
+    g.arch = {"kind": kind, "filters": filters, "blocks": blocks, "dim": dim, "hidden": hidden}
+    return g

@@ -1,17 +1,12 @@
-"""Networks. Frames enter as uint8 in [0, 255] or as float32 in [0, 1]: the one value range used
-end to end is [0, 1] floats, so that anything upstream (a generator) can feed a network directly."""
+"""The Q-network of frames. Frames enter as uint8 in [0, 255] or as float32 in [0, 1]: the one value
+range used end to end is [0, 1] floats, so that anything upstream (a generator) can feed it directly."""
 
 from __future__ import annotations
 
 import torch
 from torch import nn
 
-
-def to_unit(obs: torch.Tensor) -> torch.Tensor:
-    """uint8 frames in [0,255] -> float32 in [0,1]; float frames pass unchanged."""
-    if obs.dtype == torch.uint8:
-        return obs.float().div_(255.0)
-    return obs
+from ktrl.unit_range import to_unit
 
 
 class QNetwork(nn.Module):
@@ -40,6 +35,10 @@ class QNetwork(nn.Module):
             nn.Linear(c3 * 7 * 7, h), nn.LayerNorm(h) if layer_norm else nn.Identity(), nn.ReLU(),
         )
         self.head = nn.Linear(h, n_actions)
+
+    def body_and_head(self) -> tuple[nn.Sequential, nn.Module]:
+        """Everything before the last linear layer, and that layer."""
+        return self.features, self.head
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.head(self.features(to_unit(obs))).float()

@@ -1,4 +1,4 @@
-"""Networks of the correspondence learner and the environment model.
+"""Frame networks of the correspondence learner and the environment model, and their builder.
 
 All take and give frame stacks as float32 in [0, 1] (the value range shared with the Q-network):
     RotationGenerator   (B,C,H,W) -> (B,C,H,W)   one learnable angle, a spatial-transformer layer
@@ -17,7 +17,9 @@ real one is -0.318359: about 90% of a fake's pixels lay off the value set of rea
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Iterator
 
 import torch
 import torch.nn.functional as F
@@ -226,3 +228,51 @@ def init_weights(module: nn.Module, std: float = 0.02) -> None:
         elif isinstance(m, (nn.BatchNorm2d, nn.InstanceNorm2d)) and m.weight is not None:
             nn.init.normal_(m.weight, 1.0, std)
             nn.init.zeros_(m.bias)
+
+
+GENERATORS = ("rotation", "resnet", "resnet_rotation")
+
+
+def build_generator(kind: str, filters: int, blocks: int, downsampling: int = 2,
+                    framewise: bool = False) -> nn.Module:
+    """A frame generator of `kind`; nothing in it is set from the target transform. A ResNet's
+    last layer runs in fp32 (see above)."""
+    if kind == "rotation":
+        g: nn.Module = RotationGenerator()
+    elif kind == "resnet":
+        g = (FramewiseGenerator(filters, blocks, downsampling=downsampling, out_fp32=True) if framewise
+             else ResnetGenerator(4, 4, filters, blocks, downsampling=downsampling, out_fp32=True))
+        init_weights(g)
+    elif kind == "resnet_rotation":
+        g = ResnetRotationGenerator(4, filters, blocks, downsampling=downsampling, framewise=framewise,
+                                    out_fp32=True)
+        init_weights(g.resnet)
+    else:
+        raise ValueError(f"unknown frame generator {kind!r}")
+    g.arch = {"kind": kind, "filters": filters, "blocks": blocks}
+    if kind != "rotation":
+        g.arch.update(downsampling=downsampling, framewise=framewise)
+    return g
+
+
+def rotation_of(g: nn.Module) -> RotationGenerator | None:
+    """The rotation layer of a generator, if it has one."""
+    if isinstance(g, RotationGenerator):
+        return g
+    return getattr(g, "rotation", None)
+
+
+@contextlib.contextmanager
+def rotation_alone(generators: list[nn.Module]) -> Iterator[None]:
+    """Within: a ResNet-then-rotation generator is its rotation layer alone (its ResNet part
+    skipped), so that the angle search scores angles, not what an untrained ResNet makes of the
+    frames. Measured on rot90 (frame-wise ResNet, 32 transitions): scored through the untrained
+    ResNet the search chose 18.9 degrees, next to the local minimum at 0."""
+    parts = [(g, g.resnet) for g in generators if isinstance(g, ResnetRotationGenerator)]
+    try:
+        for g, _ in parts:
+            g.resnet = nn.Identity()
+        yield
+    finally:
+        for g, resnet in parts:
+            g.resnet = resnet

@@ -1,0 +1,120 @@
+"""Frames: an ALE game id (pong) gives (4,84,84) uint8 frame stacks, CNNs and frame transforms."""
+
+from __future__ import annotations
+
+import difflib
+
+import numpy as np
+import torch
+
+from ktrl.formats.base import StateFormat
+from ktrl.formats.frames.env_model import FORMAT as ENV_MODEL_FORMAT
+from ktrl.formats.frames.env_model import EnvModel, train_env_model
+from ktrl.formats.frames.envs import TRANSFORMS, AtariEnvs, ale_games, ale_name
+from ktrl.formats.frames.figures import frames_strip
+from ktrl.formats.frames.frame_cache import FrameCache, single_frame_map
+from ktrl.formats.frames.generators import (
+    GENERATORS,
+    PatchDiscriminator,
+    build_generator,
+    init_weights,
+    rotation_alone,
+    rotation_of,
+    set_fp32_output,
+)
+from ktrl.formats.frames.networks import QNetwork
+from ktrl.images import frames_grid
+from ktrl.unit_range import to_unit
+
+
+class Frames(StateFormat):
+    name = "frames"
+    kind_words = "frames"
+    game_example = "an ALE ROM id such as pong"
+    transforms = TRANSFORMS
+    generators = GENERATORS
+    q_file = ("ktrl.qnetwork/1", QNetwork)
+    env_model_file = (ENV_MODEL_FORMAT, EnvModel)
+    picture_transitions = 6
+    env_model_rows = ("s_t", "true s_t+1", "F_S(s_t, a_t)", "|error| x4")
+    mapping_rows = ("target s", "G_T(s)")
+    mapping_scale = 3
+    pictured = True
+
+    def canonical(self, game):
+        ale = ale_name(game)
+        return ale if ale in ale_games() else None
+
+    def suggestions(self, game):
+        return difflib.get_close_matches(ale_name(game), sorted(ale_games()), n=3)
+
+    def open_envs(self, env_cfg, num_envs, seed, target=None):
+        return AtariEnvs(env_cfg, num_envs, seed, target.transform if target else "identity")
+
+    def state_schema(self, attrs):
+        return np.dtype(np.uint8), (4, 84, 84)
+
+    def encode(self, states):
+        # Exact for the rotation generator, whose eval-mode output is the nearest input pixel.
+        return (states.clamp(0.0, 1.0) * 255.0).round().to(torch.uint8).cpu().numpy()
+
+    def q_network(self, n_actions, obs_shape, cfg):
+        return QNetwork(n_actions, cfg.width, cfg.layer_norm)
+
+    def generator(self, cfg, obs_shape):
+        return build_generator(cfg.generator, cfg.filters, cfg.blocks, downsampling=cfg.downsampling,
+                               framewise=cfg.framewise)
+
+    def build_generator(self, kind, **arch):
+        return build_generator(kind, **arch)
+
+    def discriminator(self, cfg, obs_shape):
+        d = PatchDiscriminator(4, cfg.disc_filters, cfg.disc_layers)
+        init_weights(d)
+        return d
+
+    def angle_layer(self, g):
+        return rotation_of(g)
+
+    def angle_search(self, generators):
+        return rotation_alone(generators)
+
+    def fp32_output(self, env_model):
+        return set_fp32_output(env_model)
+
+    def stream_map(self, g_t, device):
+        """A generator that maps each frame alone maps only the newest frame of each step's stack
+        (`FrameCache`); any other maps the whole stack."""
+        frame_map = single_frame_map(g_t)
+        if frame_map is None:
+            return super().stream_map(g_t, device)
+        return FrameCache(frame_map, device)
+
+    def train_env_model(self, data, n_actions, cfg, device, seed, ckpt=None):
+        return train_env_model(data, n_actions, cfg, device, seed, ckpt)
+
+    def env_model_picture(self, model, data, idx, device):
+        """Rows: the newest frame of s_t, of the real s_t+1, of F_S's prediction, and the absolute
+        difference of the last two, 4x brighter and inverted (white: no error)."""
+        with torch.no_grad():
+            pred = model.new_frame(torch.from_numpy(data.obs[idx]).to(device),
+                                   torch.from_numpy(data.action[idx]).to(device))
+        true = data.next_obs[idx][:, -1]
+        pred = (pred[:, 0].float().cpu().numpy() * 255).round().astype(np.uint8)
+        error = np.abs(pred.astype(np.int16) - true.astype(np.int16))
+        return frames_grid([data.obs[idx][:, -1], true, pred,
+                            (255 - np.minimum(255, 4 * error)).astype(np.uint8)])
+
+    def state_picture(self, state):
+        """The newest frame of a stack; a generator's float output in [0, 1] rounded to grey levels."""
+        frame = state[-1]
+        if isinstance(frame, torch.Tensor):
+            return (frame.float().clamp(0, 1) * 255).round().byte().cpu().numpy()
+        return np.asarray(frame)
+
+    def mapping_picture(self, mem_t, attrs_t, device):
+        frames = to_unit(torch.from_numpy(mem_t.obs[np.linspace(0, len(mem_t.action) - 1, 4).astype(int)]))
+        return lambda g_t: frames_strip(g_t, frames.to(device))
+
+
+FRAMES = Frames()
