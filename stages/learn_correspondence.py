@@ -55,8 +55,8 @@ def main(argv: list[str] | None = None) -> None:
             score = e.get("eval_reward", float("nan"))
             title = (f"{params.correspondence.generator} G_T, update {step}: Q_S(G_T(s)) scores "
                      f"{score:.1f} over {params.correspondence.eval_games} games{angle}")
-            save_png(Path(tmp) / f"step_{step:06d}.png", image, scale=fmt.mapping_scale, title=title,
-                     rows=fmt.mapping_rows)
+            save_png(Path(tmp) / f"step_{step:06d}.png", image, scale=fmt.layout.mapping_scale, title=title,
+                     rows=fmt.layout.mapping_rows)
     save_generator(args.model, out.best_g_t, {
         "generator": params.correspondence.generator, "target_transform": params.target.transform,
         "lambda_cyc": params.lambda_cyc, "lambda_q": params.lambda_q, "lambda_m": params.lambda_m,

@@ -35,11 +35,11 @@ def main(argv: list[str] | None = None) -> None:
     ckpt = Checkpointer("train_env_model", {"seed": params.seed, "env_model": section_dict(c)}, [args.memory])
     model, metrics = fmt.train_env_model(data, int(attrs["n_actions"]), c, device, params.seed, ckpt)
     _, val = split_indices(len(data.action), c.val_fraction, np.random.default_rng(params.seed))
-    show = val[np.linspace(0, len(val) - 1, min(fmt.picture_transitions, len(val))).astype(int)]
+    show = val[np.linspace(0, len(val) - 1, min(fmt.layout.transitions, len(val))).astype(int)]
     save_env_model(args.model, model, {k: v for k, v in metrics.items() if k != "history"})
     save_png(args.strip, fmt.env_model_picture(model, data, show, device),
              title=f"F_S on {len(show)} held-out transitions: held-out L1 {metrics['val_l1']:.2e}, "
-                   f"copying s_t {metrics['copy_baseline_val_l1']:.2e}", rows=fmt.env_model_rows)
+                   f"copying s_t {metrics['copy_baseline_val_l1']:.2e}", rows=fmt.layout.env_model_rows)
     write_json(args.metrics, metrics)
     ckpt.clear()
 

@@ -71,7 +71,7 @@ def test_env_model_picture_has_a_row_per_name_and_an_error_row():
                        np.zeros(6, bool))
     torch.manual_seed(0)
     picture = FRAMES.env_model_picture(EnvModel(6, 4, 1).eval(), data, np.arange(6), "cpu")
-    rows = len(FRAMES.env_model_rows)
+    rows = len(FRAMES.layout.env_model_rows)
     assert picture.shape == (rows * 84 + (rows - 1) * 2, 6 * 84 + 5 * 2)
     pred = picture[2 * 86: 2 * 86 + 84, :84].astype(int)
     true = picture[86: 86 + 84, :84].astype(int)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import os
 import platform
 import tempfile
@@ -30,13 +31,7 @@ from ktrl.correspondence import (
 )
 from ktrl.dqn import train_dqn
 from ktrl.finetune import MappedEnvs
-from ktrl.formats.frames.env_model import EnvModel
-from ktrl.formats.frames.envs import AtariEnvs
-from ktrl.formats.frames.format import FRAMES
-from ktrl.formats.frames.generators import RotationGenerator, build_generator
-from ktrl.formats.frames.networks import QNetwork
 from ktrl.formats.registry import state_format
-from ktrl.formats.vectors.env_model import VectorEnvModel
 from ktrl.image_pool import ImagePool
 from ktrl.params import load_params
 from ktrl.play import Transitions
@@ -49,7 +44,7 @@ from ktrl.unit_range import to_unit
 
 def env_steps_per_second(params: Params, num_envs: int, seconds: float) -> float:
     rng = np.random.default_rng(0)
-    with AtariEnvs(params.env, num_envs, seed=0) as envs:
+    with state_format(params.env).open_envs(params.env, num_envs, 0) as envs:
         envs.reset()
         steps, start = 0, time.perf_counter()
         while time.perf_counter() - start < seconds:
@@ -95,17 +90,15 @@ def correspondence_steps_per_second(params: Params, generator: str, seconds: flo
     rng = np.random.default_rng(0)
     n = 256
     fmt = state_format(params.env)
-    if fmt is FRAMES:
-        obs = rng.integers(0, 256, (n, 4, 84, 84), dtype=np.uint8)
-        q_net = QNetwork(6, params.source.width, params.source.layer_norm)
-        f = EnvModel(6, params.env_model.filters, params.env_model.blocks)
-    else:
-        obs = rng.standard_normal((n, 4)).astype(np.float32)
-        q_net = fmt.q_network(6, (4,), params.source)
-        f = VectorEnvModel(6, 4, params.env_model.hidden)
+    with fmt.open_envs(params.env, 1, 0) as envs:
+        n_actions, shape, dtype = envs.n_actions, tuple(envs.obs_shape), envs.reset().dtype
+    obs = (rng.integers(0, 256, (n, *shape), dtype=np.uint8) if dtype == np.uint8
+           else rng.standard_normal((n, *shape)).astype(dtype))
+    q_net = fmt.q_network(n_actions, shape, params.source)
+    f = fmt.env_model(n_actions, shape, params.env_model)
     q_net, f = q_net.eval().requires_grad_(False), f.eval().requires_grad_(False)
     q_net = PreciseQ(q_net)
-    mem = Transitions(obs, rng.integers(0, 6, n), np.zeros(n, np.float32), obs, np.zeros(n, bool),
+    mem = Transitions(obs, rng.integers(0, n_actions, n), np.zeros(n, np.float32), obs, np.zeros(n, bool),
                       np.zeros(n, bool))
     models = make_models(cfg, device, fmt, obs.shape[1:])
     opts = make_optimizers(models, cfg)
@@ -148,18 +141,19 @@ def play_steps_per_second(params: Params, generator: str, changes: dict, cached:
     """Agent steps/s of argmax_a Q_S(G_T(s), a) playing the target task with `evaluate.num_envs`
     environments, G_T with its frames mapped once (FrameCache) or every stack mapped whole."""
     c = dataclasses.replace(params.correspondence, generator=generator, **changes)
-    g = build_generator(generator, c.filters, c.blocks, downsampling=c.downsampling,
-                        framewise=c.framewise).eval()
-    q_net = QNetwork(6, params.source.width, params.source.layer_norm).eval()
+    fmt = state_format(params.env)
+    n = params.evaluate.num_envs
+    envs = fmt.open_envs(params.env, n, 0, params.target)
+    g = fmt.generator(c, tuple(envs.obs_shape)).eval()
+    q_net = fmt.q_network(envs.n_actions, tuple(envs.obs_shape), params.source).eval()
     device = torch.device("cpu")
     if cached:
-        policy = transfer_policy(q_net, g, device, FRAMES)
+        policy = transfer_policy(q_net, g, device, fmt)
     else:
         def policy(obs: np.ndarray) -> np.ndarray:
             with torch.no_grad():
                 return q_net(g(to_unit(torch.from_numpy(obs)))).argmax(1).numpy()
-    n = params.evaluate.num_envs
-    with AtariEnvs(params.env, n, 0, params.target.transform) as envs:
+    with envs:
         obs = envs.reset()
         for _ in range(3):
             obs = envs.step(policy(obs)).obs
@@ -191,7 +185,7 @@ def correspondence_lines(params: Params, seconds: float) -> None:
 
 
 def play_lines(params: Params, seconds: float) -> None:
-    if state_format(params.env) is not FRAMES:
+    if not {"rotation", "resnet_rotation"} <= set(state_format(params.env).generators):
         return
     print(f"playing through G_T ({params.evaluate.num_envs} envs, agent steps/s, each frame mapped once "
           f"| every stack mapped whole):")
@@ -228,8 +222,14 @@ def main() -> None:
         print(f"env only, {n:3d} envs, random actions : {rate:8.0f} agent steps/s")
     print(f"pqn learning ({cfg.pqn.num_envs} envs)          : "
           f"{learning_steps_per_second(params, 'pqn', args.seconds):8.0f} agent steps/s")
+    fmt = state_format(params.env)
+    with fmt.open_envs(params.env, 1, 0) as probe:
+        shape = tuple(probe.obs_shape)
+    rotation = fmt.generator(dataclasses.replace(params.correspondence, generator="rotation"), shape)
+    fmt.angle_layer(rotation).angle.data.fill_(math.radians(-90.0))
+
     def through_g(envs):
-        return MappedEnvs(envs, RotationGenerator(-90.0), torch.device("cpu"), FRAMES)
+        return MappedEnvs(envs, rotation, torch.device("cpu"), fmt)
 
     print(f"pqn fine-tuning through G_T (rotation)  : "
           f"{learning_steps_per_second(params, 'pqn', args.seconds, through_g):8.0f} agent steps/s")

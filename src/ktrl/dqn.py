@@ -15,33 +15,32 @@ from torch import nn
 
 from ktrl.checkpoint import Checkpointer, saved_on_interrupt
 from ktrl.config import EnvConfig, SourceConfig, TargetConfig
-from ktrl.envs import EpisodeTracker
-from ktrl.formats.frames.envs import AtariEnvs
-from ktrl.formats.frames.networks import QNetwork
+from ktrl.envs import Envs, EpisodeTracker
+from ktrl.formats.registry import state_format
 from ktrl.losses import huber_loss, td_target
-from ktrl.pqn import TrainResult
 from ktrl.progress import LearningLog, linear_schedule
 from ktrl.replay import ReplayMemory
+from ktrl.training import PeriodicSave, TrainResult, finish
 
 
 def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.device,
               ckpt: Checkpointer, progress: bool = True, net: nn.Module | None = None,
               target_task: TargetConfig | None = None,
-              wrap_envs: Callable[[AtariEnvs], AtariEnvs] | None = None) -> TrainResult:
+              wrap_envs: Callable[[Envs], Envs] | None = None) -> TrainResult:
     """Learn a Q-network on the game, or on `target_task` (the game seen through its transform):
-    a new QNetwork, or `net` (a pretrained one, to fine-tune; parameters that do not require grad
-    stay fixed). `wrap_envs` may put a fixed map between the environments and the agent (a
+    a new Q-network of the format, or `net` (a pretrained one, to fine-tune; parameters that do
+    not require grad stay fixed). `wrap_envs` may put a fixed map between the environments and the agent (a
     correspondence). Frames only: the replay memory stores each frame of a stack once."""
     p = cfg.dqn
     rng = np.random.default_rng(seed)
     chunk = 1000  # agent steps between progress and checkpoint checks
     num_chunks = math.ceil(cfg.total_steps / chunk)
-    transform = target_task.transform if target_task is not None else "identity"
-    envs = AtariEnvs(env_cfg, 1, seed, transform)
-    n_actions = envs.n_actions
+    fmt = state_format(env_cfg)
+    envs = fmt.open_envs(env_cfg, 1, seed, target_task)
+    n_actions, obs_shape = envs.n_actions, envs.obs_shape
     if wrap_envs is not None:
         envs = wrap_envs(envs)
-    net = (QNetwork(n_actions, cfg.width, cfg.layer_norm) if net is None else net).to(device)
+    net = (fmt.q_network(n_actions, obs_shape, cfg) if net is None else net).to(device)
     target = copy.deepcopy(net).eval()
     opt = torch.optim.RMSprop([w for w in net.parameters() if w.requires_grad], lr=p.lr)
     memory = ReplayMemory(p.replay_size)
@@ -58,7 +57,7 @@ def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.de
         start, updates = saved["chunk"], saved["updates"]
         print(f"resuming from checkpoint at step {log.steps}", file=sys.stderr)
         envs.close()
-        envs = AtariEnvs(env_cfg, 1, seed + 7919 * start, transform)
+        envs = fmt.open_envs(env_cfg, 1, seed + 7919 * start, target_task)
         if wrap_envs is not None:
             envs = wrap_envs(envs)
     tracker = EpisodeTracker(1)
@@ -67,7 +66,6 @@ def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.de
     filled = 0
     if progress:
         log.start_bar()
-    last_save = log.seconds
     loss_val = float("nan")
     done = start
 
@@ -75,6 +73,8 @@ def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.de
         ckpt.save({"net": net.state_dict(), "target": target.state_dict(), "opt": opt.state_dict(),
                    "log": log.state(), "rng": rng.bit_generator.state, "chunk": done,
                    "updates": updates})
+
+    saver = PeriodicSave(log, cfg.checkpoint_seconds, num_chunks, save)
 
     with saved_on_interrupt(save):
         for c in range(start, num_chunks):
@@ -114,9 +114,5 @@ def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.de
                         target.load_state_dict(net.state_dict())
             log.advance(chunk, eps=eps, loss=loss_val)
             done = c + 1
-            if log.seconds - last_save >= cfg.checkpoint_seconds or done == num_chunks:
-                save()
-                last_save = log.seconds
-    envs.close()
-    log.close()
-    return TrainResult(net.eval(), log)
+            saver.after(done)
+    return finish(envs, log, net)

@@ -28,7 +28,8 @@ from ktrl.dqn import train_dqn
 from ktrl.envs import Envs, Step
 from ktrl.formats.base import StateFormat
 from ktrl.formats.registry import state_format
-from ktrl.pqn import TrainResult, train_pqn
+from ktrl.pqn import train_pqn
+from ktrl.training import TrainResult
 from ktrl.unit_range import to_unit
 
 Arm = Literal["transfer", "naive", "scratch"]

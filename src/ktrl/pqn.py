@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -23,14 +22,7 @@ from ktrl.envs import Envs, EpisodeTracker
 from ktrl.formats.registry import state_format
 from ktrl.losses import q_lambda_returns
 from ktrl.progress import LearningLog, linear_schedule
-
-
-@dataclass
-class TrainResult:
-    """A trained Q-network and how it got there."""
-
-    net: nn.Module
-    log: LearningLog
+from ktrl.training import PeriodicSave, TrainResult, finish
 
 
 def _autocast(enabled: bool) -> torch.autocast:
@@ -83,7 +75,6 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.de
     obs = envs.reset()
     if progress:
         log.start_bar()
-    last_save = log.seconds
 
     obs_buf = np.empty((horizon, n, *obs.shape[1:]), obs.dtype)
     act_buf = np.empty((horizon, n), np.int64)
@@ -98,6 +89,8 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.de
     def save() -> None:  # the state after `done` finished updates
         ckpt.save({"net": net.state_dict(), "opt": opt.state_dict(), "log": log.state(),
                    "rng": rng.bit_generator.state, "gen": gen.get_state(), "update": done})
+
+    saver = PeriodicSave(log, cfg.checkpoint_seconds, num_updates, save)
 
     with saved_on_interrupt(save):
         for update in range(start, num_updates):
@@ -149,9 +142,5 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.de
                     loss_val = float(loss.detach())
             log.advance(batch, eps=eps, loss=loss_val)
             done = update + 1
-            if log.seconds - last_save >= cfg.checkpoint_seconds or done == num_updates:
-                save()
-                last_save = log.seconds
-    envs.close()
-    log.close()
-    return TrainResult(net.eval(), log)
+            saver.after(done)
+    return finish(envs, log, net)

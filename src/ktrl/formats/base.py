@@ -11,7 +11,7 @@ from __future__ import annotations
 import contextlib
 from abc import ABC, abstractmethod
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -24,6 +24,22 @@ from ktrl.play import Transitions
 from ktrl.unit_range import to_unit
 
 
+class ModelFiles(NamedTuple):
+    """The file format of each model a format trains, and the class that file rebuilds."""
+
+    q: tuple[str, type[nn.Module]]  # Q_S
+    env_model: tuple[str, type[nn.Module]]  # F_S
+
+
+class PictureLayout(NamedTuple):
+    """How a format's pictures are laid out."""
+
+    transitions: int  # transitions shown in the environment model's picture
+    env_model_rows: tuple[str, ...]  # the rows of `env_model_picture`, top to bottom
+    mapping_rows: tuple[str, ...]  # the rows of `mapping_picture`
+    mapping_scale: int  # its upscaling in the saved PNG (a labelled picture is drawn at full size)
+
+
 class StateFormat(ABC):
     """What a state format provides."""
 
@@ -32,12 +48,8 @@ class StateFormat(ABC):
     game_example: str  # for an error on an unknown game ("an ALE ROM id such as pong")
     transforms: tuple[str, ...]  # the values of target.transform, "identity" first
     generators: tuple[str, ...]  # the values of correspondence.generator
-    q_file: tuple[str, type[nn.Module]]  # the Q-network's file format and the class it rebuilds
-    env_model_file: tuple[str, type[nn.Module]]  # the same for F_S
-    picture_transitions: int  # transitions shown in the environment model's picture
-    env_model_rows: tuple[str, ...]  # the rows of `env_model_picture`, top to bottom
-    mapping_rows: tuple[str, ...]  # the rows of `mapping_picture`
-    mapping_scale: int  # its upscaling in the saved PNG (a labelled picture is drawn at full size)
+    files: ModelFiles
+    layout: PictureLayout
     pictured: bool = False  # whether one state is a picture (`state_picture`), as for a movie
 
     # --- games and params ---
@@ -125,6 +137,11 @@ class StateFormat(ABC):
         return mapped
 
     # --- the environment model ---
+    @abstractmethod
+    def env_model(self, n_actions: int, obs_shape: tuple[int, ...], cfg: EnvModelConfig) -> nn.Module:
+        """A fresh F_S (untrained), as `train_env_model` starts it."""
+        ...
+
     @abstractmethod
     def train_env_model(self, data: Transitions, n_actions: int, cfg: EnvModelConfig,
                         device: torch.device, seed: int, ckpt: Checkpointer | None = None

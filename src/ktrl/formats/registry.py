@@ -78,28 +78,28 @@ def check_params(params: Params, where: str = "params.yaml: ") -> Params:
 
 def _file_format(net: nn.Module, which: str) -> str:
     for fmt in FORMATS:
-        name, cls = getattr(fmt, which)
+        name, cls = getattr(fmt.files, which)
         if isinstance(net, cls):
             return name
     raise TypeError(f"{type(net).__name__} belongs to no state format")
 
 
 def save_qnetwork(path: str | Path, net: nn.Module, meta: dict[str, Any]) -> None:
-    save_module(path, _file_format(net, "q_file"), net, meta)
+    save_module(path, _file_format(net, "q"), net, meta)
 
 
 def load_qnetwork(path: str | Path, device: torch.device | str = "cpu") -> tuple[nn.Module, dict]:
     """The Q-network a file holds, of whichever format."""
-    return load_module(path, dict(f.q_file for f in FORMATS), None, "train_source", device)
+    return load_module(path, dict(f.files.q for f in FORMATS), None, "train_source", device)
 
 
 def save_env_model(path: str | Path, model: nn.Module, meta: dict[str, Any]) -> None:
-    save_module(path, _file_format(model, "env_model_file"), model, meta)
+    save_module(path, _file_format(model, "env_model"), model, meta)
 
 
 def load_env_model(path: str | Path, device: torch.device | str = "cpu") -> nn.Module:
     """F_S of whichever format the file holds."""
-    return load_module(path, dict(f.env_model_file for f in FORMATS), None, "train_env_model", device)[0]
+    return load_module(path, dict(f.files.env_model for f in FORMATS), None, "train_env_model", device)[0]
 
 
 def build_generator(kind: str, **arch: Any) -> nn.Module:

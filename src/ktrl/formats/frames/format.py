@@ -7,7 +7,7 @@ import difflib
 import numpy as np
 import torch
 
-from ktrl.formats.base import StateFormat
+from ktrl.formats.base import ModelFiles, PictureLayout, StateFormat
 from ktrl.formats.frames.env_model import FORMAT as ENV_MODEL_FORMAT
 from ktrl.formats.frames.env_model import EnvModel, train_env_model
 from ktrl.formats.frames.envs import TRANSFORMS, AtariEnvs, ale_games, ale_name
@@ -33,12 +33,8 @@ class Frames(StateFormat):
     game_example = "an ALE ROM id such as pong"
     transforms = TRANSFORMS
     generators = GENERATORS
-    q_file = ("ktrl.qnetwork/1", QNetwork)
-    env_model_file = (ENV_MODEL_FORMAT, EnvModel)
-    picture_transitions = 6
-    env_model_rows = ("s_t", "true s_t+1", "F_S(s_t, a_t)", "|error| x4")
-    mapping_rows = ("target s", "G_T(s)")
-    mapping_scale = 3
+    files = ModelFiles(q=("ktrl.qnetwork/1", QNetwork), env_model=(ENV_MODEL_FORMAT, EnvModel))
+    layout = PictureLayout(6, ("s_t", "true s_t+1", "F_S(s_t, a_t)", "|error| x4"), ("target s", "G_T(s)"), 3)
     pictured = True
 
     def canonical(self, game):
@@ -89,6 +85,9 @@ class Frames(StateFormat):
         if frame_map is None:
             return super().stream_map(g_t, device)
         return FrameCache(frame_map, device)
+
+    def env_model(self, n_actions, obs_shape, cfg):
+        return EnvModel(n_actions, cfg.filters, cfg.blocks, dead_zone=cfg.dead_zone)
 
     def train_env_model(self, data, n_actions, cfg, device, seed, ckpt=None):
         return train_env_model(data, n_actions, cfg, device, seed, ckpt)

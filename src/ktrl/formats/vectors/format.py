@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from ktrl.config import ConfigError
-from ktrl.formats.base import StateFormat
+from ktrl.formats.base import ModelFiles, PictureLayout, StateFormat
 from ktrl.formats.vectors.env_model import FORMAT as ENV_MODEL_FORMAT
 from ktrl.formats.vectors.env_model import VectorEnvModel, train_vector_env_model
 from ktrl.formats.vectors.envs import TRANSFORMS, ClassicEnvs, VectorMap
@@ -33,12 +33,8 @@ class Vectors(StateFormat):
     game_example = "a gymnasium id such as CartPole-v1"
     transforms = TRANSFORMS
     generators = GENERATORS
-    q_file = ("ktrl.mlp_qnetwork/1", MLPQNetwork)
-    env_model_file = (ENV_MODEL_FORMAT, VectorEnvModel)
-    picture_transitions = 48
-    env_model_rows = ("true change", "F_S's change")
-    mapping_rows = ()
-    mapping_scale = 1
+    files = ModelFiles(q=("ktrl.mlp_qnetwork/1", MLPQNetwork), env_model=(ENV_MODEL_FORMAT, VectorEnvModel))
+    layout = PictureLayout(48, ("true change", "F_S's change"), (), 1)
 
     def canonical(self, game):
         if not re.search(r"-v\d+$", game) or game.startswith("ALE/"):
@@ -93,6 +89,9 @@ class Vectors(StateFormat):
     def prepare_generators(self, g_s, g_t, mem_s, mem_t):
         g_s.fit_scales(mem_s.obs, mem_t.obs)
         g_t.fit_scales(mem_t.obs, mem_s.obs)
+
+    def env_model(self, n_actions, obs_shape, cfg):
+        return VectorEnvModel(n_actions, obs_shape[0], cfg.hidden)
 
     def train_env_model(self, data, n_actions, cfg, device, seed, ckpt=None):
         return train_vector_env_model(data, n_actions, cfg, device, seed, ckpt)

@@ -1,0 +1,42 @@
+"""What the learners of Q (PQN, DQN) share around their updates: the result, the periodic
+checkpoint and the end of a run."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from torch import nn
+
+from ktrl.envs import Envs
+from ktrl.progress import LearningLog
+
+
+@dataclass
+class TrainResult:
+    """A trained Q-network and how it got there."""
+
+    net: nn.Module
+    log: LearningLog
+
+
+class PeriodicSave:
+    """Calls `save` once `seconds` of the log's clock have passed since the last call, and after
+    the last of `total` units of work."""
+
+    def __init__(self, log: LearningLog, seconds: float, total: int, save: Callable[[], None]):
+        self.log, self.seconds, self.total, self.save = log, seconds, total, save
+        self.last = log.seconds
+
+    def after(self, done: int) -> None:
+        """`done` units of work are finished."""
+        if self.log.seconds - self.last >= self.seconds or done == self.total:
+            self.save()
+            self.last = self.log.seconds
+
+
+def finish(envs: Envs, log: LearningLog, net: nn.Module) -> TrainResult:
+    """Close the environments and the progress bar; the network in eval mode."""
+    envs.close()
+    log.close()
+    return TrainResult(net.eval(), log)
