@@ -38,7 +38,8 @@ def _modules(folder: Path) -> dict[str, Path]:
 
 
 def test_no_module_imports_inside_a_function():
-    inner = {name: sorted(_imports(p)[1]) for name, p in {**_modules(SRC), **_modules(ROOT / "stages")}.items()}
+    files = {**_modules(SRC), **_modules(ROOT / "stages")}
+    inner = {name: sorted(_imports(p)[1]) for name, p in files.items()}
     assert {k: v for k, v in inner.items() if v} == {}
 
 
