@@ -59,14 +59,20 @@ stages:
       - stages/train_source.py
       - src/ktrl/source.py
       - src/ktrl/pqn.py
+      - src/ktrl/training.py
       - src/ktrl/dqn.py
       - src/ktrl/replay.py
       - src/ktrl/losses.py
-      - src/ktrl/networks.py
+      - src/ktrl/formats/frames/networks.py
+      - src/ktrl/unit_range.py
       - src/ktrl/envs.py
-      - src/ktrl/state_format.py
-      - src/ktrl/vector_envs.py
-      - src/ktrl/vector_networks.py
+      - src/ktrl/formats/frames/envs.py
+      - src/ktrl/formats/base.py
+      - src/ktrl/formats/registry.py
+      - src/ktrl/formats/frames/format.py
+      - src/ktrl/formats/vectors/format.py
+      - src/ktrl/formats/vectors/envs.py
+      - src/ktrl/formats/vectors/networks.py
       - src/ktrl/play.py
       - src/ktrl/progress.py
     params:
@@ -93,9 +99,13 @@ stages:
       - src/ktrl/collect.py
       - src/ktrl/memory.py
       - src/ktrl/envs.py
-      - src/ktrl/state_format.py
-      - src/ktrl/vector_envs.py
-      - src/ktrl/vector_networks.py
+      - src/ktrl/formats/frames/envs.py
+      - src/ktrl/formats/base.py
+      - src/ktrl/formats/registry.py
+      - src/ktrl/formats/frames/format.py
+      - src/ktrl/formats/vectors/format.py
+      - src/ktrl/formats/vectors/envs.py
+      - src/ktrl/formats/vectors/networks.py
       - src/ktrl/play.py
       - models/q_source.pt
     params:
@@ -119,8 +129,12 @@ stages:
       - src/ktrl/collect.py
       - src/ktrl/memory.py
       - src/ktrl/envs.py
-      - src/ktrl/state_format.py
-      - src/ktrl/vector_envs.py
+      - src/ktrl/formats/frames/envs.py
+      - src/ktrl/formats/base.py
+      - src/ktrl/formats/registry.py
+      - src/ktrl/formats/frames/format.py
+      - src/ktrl/formats/vectors/format.py
+      - src/ktrl/formats/vectors/envs.py
       - src/ktrl/play.py
     params:
       - seed
@@ -144,12 +158,16 @@ stages:
       --strip metrics/figures/env_model_strip.png
     deps:
       - stages/train_env_model.py
-      - src/ktrl/env_model.py
-      - src/ktrl/gan_networks.py
+      - src/ktrl/formats/frames/env_model.py
+      - src/ktrl/env_model_fit.py
+      - src/ktrl/formats/frames/generators.py
       - src/ktrl/memory.py
-      - src/ktrl/state_format.py
-      - src/ktrl/vector_env_model.py
-      - src/ktrl/vector_networks.py
+      - src/ktrl/formats/base.py
+      - src/ktrl/formats/registry.py
+      - src/ktrl/formats/frames/format.py
+      - src/ktrl/formats/vectors/format.py
+      - src/ktrl/formats/vectors/env_model.py
+      - src/ktrl/formats/vectors/networks.py
       - data/memories/source.zarr
     params:
       - seed
@@ -179,19 +197,26 @@ stages:
     deps:
       - stages/learn_correspondence.py
       - src/ktrl/correspondence.py
+      - src/ktrl/formats/frames/figures.py
       - src/ktrl/gan_losses.py
-      - src/ktrl/gan_networks.py
-      - src/ktrl/frame_cache.py
+      - src/ktrl/formats/frames/generators.py
+      - src/ktrl/formats/frames/frame_cache.py
       - src/ktrl/image_pool.py
-      - src/ktrl/env_model.py
-      - src/ktrl/networks.py
+      - src/ktrl/formats/frames/env_model.py
+      - src/ktrl/env_model_fit.py
+      - src/ktrl/formats/frames/networks.py
+      - src/ktrl/unit_range.py
       - src/ktrl/envs.py
+      - src/ktrl/formats/frames/envs.py
       - src/ktrl/play.py
-      - src/ktrl/state_format.py
-      - src/ktrl/vector_envs.py
-      - src/ktrl/vector_networks.py
-      - src/ktrl/vector_env_model.py
-      - src/ktrl/vector_figures.py
+      - src/ktrl/formats/base.py
+      - src/ktrl/formats/registry.py
+      - src/ktrl/formats/frames/format.py
+      - src/ktrl/formats/vectors/format.py
+      - src/ktrl/formats/vectors/envs.py
+      - src/ktrl/formats/vectors/networks.py
+      - src/ktrl/formats/vectors/env_model.py
+      - src/ktrl/formats/vectors/figures.py
       - models/q_source.pt
       - models/env_model.pt
       - data/memories/source.zarr
@@ -227,14 +252,20 @@ stages:
       - stages/evaluate.py
       - src/ktrl/evaluation.py
       - src/ktrl/correspondence.py
-      - src/ktrl/gan_networks.py
-      - src/ktrl/frame_cache.py
-      - src/ktrl/networks.py
+      - src/ktrl/formats/frames/figures.py
+      - src/ktrl/formats/frames/generators.py
+      - src/ktrl/formats/frames/frame_cache.py
+      - src/ktrl/formats/frames/networks.py
+      - src/ktrl/unit_range.py
       - src/ktrl/envs.py
+      - src/ktrl/formats/frames/envs.py
       - src/ktrl/play.py
-      - src/ktrl/state_format.py
-      - src/ktrl/vector_envs.py
-      - src/ktrl/vector_networks.py
+      - src/ktrl/formats/base.py
+      - src/ktrl/formats/registry.py
+      - src/ktrl/formats/frames/format.py
+      - src/ktrl/formats/vectors/format.py
+      - src/ktrl/formats/vectors/envs.py
+      - src/ktrl/formats/vectors/networks.py
       - models/q_source.pt
       - models/g_target.pt
     params:
@@ -258,17 +289,23 @@ stages:
       - stages/finetune.py
       - src/ktrl/finetune.py
       - src/ktrl/pqn.py
+      - src/ktrl/training.py
       - src/ktrl/dqn.py
       - src/ktrl/replay.py
       - src/ktrl/losses.py
-      - src/ktrl/networks.py
+      - src/ktrl/formats/frames/networks.py
+      - src/ktrl/unit_range.py
       - src/ktrl/envs.py
-      - src/ktrl/state_format.py
-      - src/ktrl/vector_envs.py
-      - src/ktrl/vector_networks.py
+      - src/ktrl/formats/frames/envs.py
+      - src/ktrl/formats/base.py
+      - src/ktrl/formats/registry.py
+      - src/ktrl/formats/frames/format.py
+      - src/ktrl/formats/vectors/format.py
+      - src/ktrl/formats/vectors/envs.py
+      - src/ktrl/formats/vectors/networks.py
       - src/ktrl/progress.py
-      - src/ktrl/gan_networks.py
-      - src/ktrl/frame_cache.py
+      - src/ktrl/formats/frames/generators.py
+      - src/ktrl/formats/frames/frame_cache.py
       - models/q_source.pt
       - models/g_target.pt
     params:
@@ -301,14 +338,20 @@ stages:
       - stages/finetune.py
       - src/ktrl/finetune.py
       - src/ktrl/pqn.py
+      - src/ktrl/training.py
       - src/ktrl/dqn.py
       - src/ktrl/replay.py
       - src/ktrl/losses.py
-      - src/ktrl/networks.py
+      - src/ktrl/formats/frames/networks.py
+      - src/ktrl/unit_range.py
       - src/ktrl/envs.py
-      - src/ktrl/state_format.py
-      - src/ktrl/vector_envs.py
-      - src/ktrl/vector_networks.py
+      - src/ktrl/formats/frames/envs.py
+      - src/ktrl/formats/base.py
+      - src/ktrl/formats/registry.py
+      - src/ktrl/formats/frames/format.py
+      - src/ktrl/formats/vectors/format.py
+      - src/ktrl/formats/vectors/envs.py
+      - src/ktrl/formats/vectors/networks.py
       - src/ktrl/progress.py
       - models/q_source.pt
     params:
@@ -340,14 +383,20 @@ stages:
       - stages/finetune.py
       - src/ktrl/finetune.py
       - src/ktrl/pqn.py
+      - src/ktrl/training.py
       - src/ktrl/dqn.py
       - src/ktrl/replay.py
       - src/ktrl/losses.py
-      - src/ktrl/networks.py
+      - src/ktrl/formats/frames/networks.py
+      - src/ktrl/unit_range.py
       - src/ktrl/envs.py
-      - src/ktrl/state_format.py
-      - src/ktrl/vector_envs.py
-      - src/ktrl/vector_networks.py
+      - src/ktrl/formats/frames/envs.py
+      - src/ktrl/formats/base.py
+      - src/ktrl/formats/registry.py
+      - src/ktrl/formats/frames/format.py
+      - src/ktrl/formats/vectors/format.py
+      - src/ktrl/formats/vectors/envs.py
+      - src/ktrl/formats/vectors/networks.py
       - src/ktrl/progress.py
     params:
       - seed
@@ -395,7 +444,8 @@ stages:
       - stages/report.py
       - src/ktrl/report.py
       - src/ktrl/movie.py
-      - src/ktrl/frame_cache.py
+      - src/ktrl/formats/frames/format.py
+      - src/ktrl/formats/frames/frame_cache.py
       - src/ktrl/images.py
       - models/q_source.pt
       - models/g_target.pt
