@@ -8,7 +8,7 @@ from pathlib import Path
 from ktrl.checkpoint import Checkpointer
 from ktrl.cli import run_stage, stage_parser
 from ktrl.config import section_dict
-from ktrl.correspondence import learn_correspondence
+from ktrl.correspondence import LossSettings, TargetTask, learn_correspondence
 from ktrl.formats.registry import (
     check_model_fits,
     load_env_model,
@@ -45,7 +45,8 @@ def main(argv: list[str] | None = None) -> None:
            "correspondence": section_dict(params.correspondence)}
     deps = [args.q_source, args.env_model, args.source_memory, args.target_memory]
     ckpt = Checkpointer("learn_correspondence", key, deps)
-    out = learn_correspondence(params, q_net, env_model, mem_s, mem_t, device, ckpt, attrs_t=attrs_t)
+    out = learn_correspondence(params.correspondence, LossSettings.of(params), TargetTask.of(params),
+                               params.seed, q_net, env_model, mem_s, mem_t, device, ckpt, attrs_t=attrs_t)
     with atomic_path(args.strips) as tmp:
         tmp.mkdir()
         evals = {e["step"]: e for e in out.eval_curve}

@@ -19,7 +19,7 @@ import torch
 from torch import nn
 
 from ktrl.checkpoint import Checkpointer, saved_on_interrupt
-from ktrl.config import CorrespondenceConfig, Params
+from ktrl.config import CorrespondenceConfig, EnvConfig, Params, TargetConfig
 from ktrl.formats.base import StateFormat
 from ktrl.formats.registry import state_format
 from ktrl.gan_losses import (
@@ -37,6 +37,7 @@ from ktrl.image_pool import ImagePool
 from ktrl.play import Transitions, play_games
 from ktrl.progress import LearningLog
 from ktrl.q_views import PreciseQ
+from ktrl.training import PeriodicSave
 from ktrl.unit_range import to_unit
 
 TERMS = ("gan", "cyc", "q", "m", "f")
@@ -209,13 +210,25 @@ def transfer_policy(q_net: nn.Module, g_t: nn.Module, device: torch.device, fmt:
     return act
 
 
-def evaluate_transfer(q_net: nn.Module, g_t: nn.Module, params: Params, games: int, num_envs: int,
+class TargetTask(NamedTuple):
+    """The task G_T's policy plays: env.game seen through the target, and its state format."""
+
+    env: EnvConfig
+    target: TargetConfig
+    fmt: StateFormat
+
+    @classmethod
+    def of(cls, params: Params) -> TargetTask:
+        return cls(params.env, params.target, state_format(params.env))
+
+
+def evaluate_transfer(q_net: nn.Module, g_t: nn.Module, task: TargetTask, games: int, num_envs: int,
                       seed: int, device: torch.device) -> list[float]:
+    """Scores of argmax_a Q_S(G_T(s), a) over `games` games of the target task."""
     was_training = g_t.training
     g_t.eval()
-    fmt = state_format(params.env)
-    with fmt.open_envs(params.env, min(num_envs, games), seed, params.target) as envs:
-        scores = play_games(envs, transfer_policy(q_net, g_t, device, fmt), games)
+    with task.fmt.open_envs(task.env, min(num_envs, games), seed, task.target) as envs:
+        scores = play_games(envs, transfer_policy(q_net, g_t, device, task.fmt), games)
     g_t.train(was_training)
     return scores
 
@@ -268,18 +281,31 @@ class CorrespondenceOutcome:
     strips: list[tuple[int, np.ndarray]] = field(default_factory=list)
 
 
-def learn_correspondence(params: Params, q_net: nn.Module, env_model: nn.Module, mem_s: Transitions,
-                         mem_t: Transitions, device: torch.device, ckpt: Checkpointer,
-                         progress: bool = True, attrs_t: dict[str, Any] | None = None
-                         ) -> CorrespondenceOutcome:
-    """Learn G_T; `attrs_t` (the target memory's attributes) lets vector states draw their
-    pictures against the true target map."""
-    cfg = params.correspondence
-    fmt = state_format(params.env)
-    loss = LossSettings.of(params)
-    rng = np.random.default_rng(params.seed)
-    torch.manual_seed(params.seed)
-    noise = torch.Generator(device=device).manual_seed(params.seed)
+@dataclass
+class LearnerState:
+    """What the learner carries from update to update besides the networks and optimisers."""
+
+    step: int = 0
+    best: float = -math.inf  # the best evaluation so far
+    best_step: int = 0
+    best_g_t: dict[str, torch.Tensor] | None = None  # G_T's weights at best_step
+    eval_curve: list[dict[str, Any]] = field(default_factory=list)
+    loss_curve: list[dict[str, Any]] = field(default_factory=list)
+    strips: list[tuple[int, np.ndarray]] = field(default_factory=list)
+    search: list[float] = field(default_factory=list)  # the angle search's loss of each candidate
+
+
+def learn_correspondence(cfg: CorrespondenceConfig, loss: LossSettings, task: TargetTask, seed: int,
+                         q_net: nn.Module, env_model: nn.Module, mem_s: Transitions, mem_t: Transitions,
+                         device: torch.device, ckpt: Checkpointer, progress: bool = True,
+                         attrs_t: dict[str, Any] | None = None) -> CorrespondenceOutcome:
+    """Learn G_T from the memories through the frozen Q_S and F_S, scoring it on `task` every
+    cfg.eval_every updates; `attrs_t` (the target memory's attributes) lets vector states draw
+    their pictures against the true target map."""
+    fmt = task.fmt
+    rng = np.random.default_rng(seed)
+    torch.manual_seed(seed)
+    noise = torch.Generator(device=device).manual_seed(seed)
     for frozen in (q_net, env_model):
         frozen.eval().requires_grad_(False)
     q = PreciseQ(q_net)
@@ -290,8 +316,7 @@ def learn_correspondence(params: Params, q_net: nn.Module, env_model: nn.Module,
     pools = (ImagePool(cfg.pool_size, rng), ImagePool(cfg.pool_size, rng))
     log = LearningLog(cfg.steps, cfg.log_every)
     picture = fmt.mapping_picture(mem_t, attrs_t or {}, device)
-    state: dict[str, Any] = {"step": 0, "best": -math.inf, "best_step": 0, "best_g_t": None,
-                             "eval_curve": [], "loss_curve": [], "strips": []}
+    state = LearnerState()
     saved = ckpt.load()
     if saved is not None:
         for name in ("g_s", "g_t", "d_s", "d_t"):
@@ -302,15 +327,14 @@ def learn_correspondence(params: Params, q_net: nn.Module, env_model: nn.Module,
         log.restore(saved["log"])
         rng.bit_generator.state = saved["rng"]
         noise.set_state(saved["noise"])
-        state = saved["state"]
-        print(f"resuming from checkpoint at step {state['step']}", file=sys.stderr)
+        state = LearnerState(**saved["state"])
+        print(f"resuming from checkpoint at step {state.step}", file=sys.stderr)
     else:
         search = sample_batch(mem_s, mem_t, cfg.search_batch, rng, device)
-        state["search"] = search_angle(models, fmt, search, q, env_model, loss, cfg.angle_candidates, rng,
+        state.search = search_angle(models, fmt, search, q, env_model, loss, cfg.angle_candidates, rng,
                                        noise)
     if progress:
         log.start_bar("learn_correspondence")
-    last_save = log.seconds
     for m in models.generators() + models.discriminators():
         m.train()
     sums = dict.fromkeys((*TERMS, "total", "d"), 0.0)
@@ -320,11 +344,12 @@ def learn_correspondence(params: Params, q_net: nn.Module, env_model: nn.Module,
         ckpt.save({**{n: getattr(models, n).state_dict() for n in ("g_s", "g_t", "d_s", "d_t")},
                    "opts": [o.state_dict() for o in opts], "pools": [pools[0].images, pools[1].images],
                    "log": log.state(), "rng": rng.bit_generator.state, "noise": noise.get_state(),
-                   "state": state})
+                   "state": dict(vars(state))})
 
+    saver = PeriodicSave(log, cfg.checkpoint_seconds, cfg.steps, save)
     with saved_on_interrupt(save):
-        while state["step"] < cfg.steps:
-            step = state["step"]
+        while state.step < cfg.steps:
+            step = state.step
             factor = lr_factor(step, cfg.steps, cfg.decay_fraction)
             for opt in opts:
                 for group in opt.param_groups:
@@ -334,38 +359,36 @@ def learn_correspondence(params: Params, q_net: nn.Module, env_model: nn.Module,
             for k, v in out.items():
                 sums[k] += v
             count += 1
-            state["step"] = step = step + 1
+            state.step = step = step + 1
             rot = fmt.angle_layer(models.g_t)
             extra = {"angle": rot.degrees} if rot is not None else {}
             if step % cfg.log_every == 0 or step == cfg.steps:
-                state["loss_curve"].append({"step": step, **{k: round(v / count, 6) for k, v in sums.items()},
+                state.loss_curve.append({"step": step, **{k: round(v / count, 6) for k, v in sums.items()},
                                             **({"angle_degrees": round(rot.degrees, 3)} if rot else {})})
                 sums, count = dict.fromkeys(sums, 0.0), 0
             if step % cfg.eval_every == 0 or step == cfg.steps:
-                scores = evaluate_transfer(q_net, models.g_t, params, cfg.eval_games, cfg.eval_envs,
-                                           params.seed + 40_000 + step, device)
+                scores = evaluate_transfer(q_net, models.g_t, task, cfg.eval_games, cfg.eval_envs,
+                                           seed + 40_000 + step, device)
                 mean = float(np.mean(scores))
                 log.add_games(scores)
-                state["eval_curve"].append({"step": step, "eval_reward": round(mean, 3),
+                state.eval_curve.append({"step": step, "eval_reward": round(mean, 3),
                                             "seconds": round(log.seconds, 1), **extra})
-                state["strips"].append((step, picture(models.g_t)))
-                if mean > state["best"]:
-                    state.update(best=mean, best_step=step,
-                                 best_g_t={k: v.detach().clone() for k, v in models.g_t.state_dict().items()})
+                state.strips.append((step, picture(models.g_t)))
+                if mean > state.best:
+                    state.best, state.best_step = mean, step
+                    state.best_g_t = {k: v.detach().clone() for k, v in models.g_t.state_dict().items()}
             log.advance(1, total=out["total"], m=out["m"], **extra)
-            if log.seconds - last_save >= cfg.checkpoint_seconds or step == cfg.steps:
-                save()
-                last_save = log.seconds
+            saver.after(step)
     log.close()
     best = copy.deepcopy(models.g_t)
-    best.load_state_dict(state["best_g_t"])
+    best.load_state_dict(state.best_g_t)
     best.eval()
-    final = state["loss_curve"][-1]
+    final = state.loss_curve[-1]
     metrics = {  # measurements only: the params are in params.yaml and dvc.lock
-        "best_eval_reward": round(state["best"], 3),
-        "best_step": state["best_step"],
-        "final_eval_reward": state["eval_curve"][-1]["eval_reward"],
-        "steps": state["step"],
+        "best_eval_reward": round(state.best, 3),
+        "best_step": state.best_step,
+        "final_eval_reward": state.eval_curve[-1]["eval_reward"],
+        "steps": state.step,
         "wall_seconds": round(log.seconds, 1),
         **{f"final_loss_{k}": final[k] for k in (*TERMS, "d")},
     }
@@ -373,5 +396,5 @@ def learn_correspondence(params: Params, q_net: nn.Module, env_model: nn.Module,
     rot = fmt.angle_layer(best)
     if rot is not None:
         metrics["angle_degrees"] = round(rot.degrees, 3)
-        metrics["angle_search_candidates"] = len(state.get("search", []))
-    return CorrespondenceOutcome(best, metrics, state["eval_curve"], state["loss_curve"], state["strips"])
+        metrics["angle_search_candidates"] = len(state.search)
+    return CorrespondenceOutcome(best, metrics, state.eval_curve, state.loss_curve, state.strips)

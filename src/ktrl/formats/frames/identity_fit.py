@@ -20,7 +20,7 @@ import torch
 
 from ktrl.cli import run_stage, stage_parser
 from ktrl.config import Params
-from ktrl.correspondence import evaluate_transfer
+from ktrl.correspondence import TargetTask, evaluate_transfer
 from ktrl.errors import KtError
 from ktrl.formats.frames.format import FRAMES
 from ktrl.formats.frames.generators import build_generator
@@ -64,8 +64,8 @@ def identity_fit(params: Params, q_net: torch.nn.Module, mem: Transitions, updat
         loss.backward()
         opt.step()
         if step % every == 0 or step == updates:
-            scores = evaluate_transfer(q_net, g, params, games, min(games, cfg.eval_envs), params.seed + 1,
-                                       torch.device("cpu"))
+            scores = evaluate_transfer(q_net, g, TargetTask.of(params), games, min(games, cfg.eval_envs),
+                                       params.seed + 1, torch.device("cpu"))
             points.append(FitPoint(step, float(loss.detach()), float(np.mean(scores)),
                                    time.perf_counter() - start))
     return points
