@@ -161,6 +161,7 @@ stages:
       - src/ktrl/formats/frames/env_model.py
       - src/ktrl/env_model_fit.py
       - src/ktrl/formats/frames/generators.py
+      - src/ktrl/unit_range.py
       - src/ktrl/memory.py
       - src/ktrl/formats/base.py
       - src/ktrl/formats/registry.py
@@ -197,6 +198,7 @@ stages:
     deps:
       - stages/learn_correspondence.py
       - src/ktrl/correspondence.py
+      - src/ktrl/training.py
       - src/ktrl/formats/frames/figures.py
       - src/ktrl/gan_losses.py
       - src/ktrl/formats/frames/generators.py
@@ -444,7 +446,10 @@ stages:
       - stages/report.py
       - src/ktrl/report.py
       - src/ktrl/movie.py
+      - src/ktrl/formats/base.py
+      - src/ktrl/formats/registry.py
       - src/ktrl/formats/frames/format.py
+      - src/ktrl/formats/frames/generators.py
       - src/ktrl/formats/frames/frame_cache.py
       - src/ktrl/images.py
       - models/q_source.pt

@@ -223,16 +223,17 @@ def main() -> None:
     print(f"pqn learning ({cfg.pqn.num_envs} envs)          : "
           f"{learning_steps_per_second(params, 'pqn', args.seconds):8.0f} agent steps/s")
     fmt = state_format(params.env)
-    with fmt.open_envs(params.env, 1, 0) as probe:
-        shape = tuple(probe.obs_shape)
-    rotation = fmt.generator(dataclasses.replace(params.correspondence, generator="rotation"), shape)
-    fmt.angle_layer(rotation).angle.data.fill_(math.radians(-90.0))
+    if "rotation" in fmt.generators:
+        with fmt.open_envs(params.env, 1, 0) as probe:
+            shape = tuple(probe.obs_shape)
+        rotation = fmt.generator(dataclasses.replace(params.correspondence, generator="rotation"), shape)
+        fmt.angle_layer(rotation).angle.data.fill_(math.radians(-90.0))
 
-    def through_g(envs):
-        return MappedEnvs(envs, rotation, torch.device("cpu"), fmt)
+        def through_g(envs):
+            return MappedEnvs(envs, rotation, torch.device("cpu"), fmt)
 
-    print(f"pqn fine-tuning through G_T (rotation)  : "
-          f"{learning_steps_per_second(params, 'pqn', args.seconds, through_g):8.0f} agent steps/s")
+        print(f"pqn fine-tuning through G_T (rotation)  : "
+              f"{learning_steps_per_second(params, 'pqn', args.seconds, through_g):8.0f} agent steps/s")
     print(f"dqn learning (1 env, update every {cfg.dqn.train_every})  : "
           f"{learning_steps_per_second(params, 'dqn', args.seconds):8.0f} agent steps/s")
     correspondence_lines(params, args.seconds)

@@ -332,7 +332,7 @@ def learn_correspondence(cfg: CorrespondenceConfig, loss: LossSettings, task: Ta
     else:
         search = sample_batch(mem_s, mem_t, cfg.search_batch, rng, device)
         state.search = search_angle(models, fmt, search, q, env_model, loss, cfg.angle_candidates, rng,
-                                       noise)
+                                    noise)
     if progress:
         log.start_bar("learn_correspondence")
     for m in models.generators() + models.discriminators():
@@ -364,7 +364,7 @@ def learn_correspondence(cfg: CorrespondenceConfig, loss: LossSettings, task: Ta
             extra = {"angle": rot.degrees} if rot is not None else {}
             if step % cfg.log_every == 0 or step == cfg.steps:
                 state.loss_curve.append({"step": step, **{k: round(v / count, 6) for k, v in sums.items()},
-                                            **({"angle_degrees": round(rot.degrees, 3)} if rot else {})})
+                                         **({"angle_degrees": round(rot.degrees, 3)} if rot else {})})
                 sums, count = dict.fromkeys(sums, 0.0), 0
             if step % cfg.eval_every == 0 or step == cfg.steps:
                 scores = evaluate_transfer(q_net, models.g_t, task, cfg.eval_games, cfg.eval_envs,

@@ -171,7 +171,7 @@ def main(argv: list[str] | None = None) -> None:
     undone = apply_transform(mem_t.obs[rng.permutation(len(mem_t.action))[:n]],
                              inverse_transform(attrs_t["transform"]))
     perfect = to_unit(torch.from_numpy(undone))
-    dtype = output_dtype(make_models(c, torch.device("cpu"), FRAMES).g_t, perfect, c.bf16)
+    dtype = output_dtype(make_models(c, torch.device("cpu"), FRAMES, perfect.shape[1:]).g_t, perfect, c.bf16)
 
     def make_d() -> nn.Module:
         return FRAMES.discriminator(c, (4, 84, 84))
