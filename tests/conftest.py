@@ -9,9 +9,12 @@ import shutil
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
+from ktrl.formats.vectors.envs import ClassicEnvs
+from ktrl.play import collect, random_policy
 from ktrl.runtime import native_bf16
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -73,6 +76,13 @@ def repo(tmp_path: Path) -> Path:
     run(["git", "add", "-A"], dst)
     run(["git", "commit", "-qm", "tiny"], dst)
     return dst
+
+
+def cartpole_memory(n: int = 3000, seed: int = 0, transform: str = "identity"):
+    """n transitions of random play on CartPole-v1 through `transform` (map seed 3), and the map."""
+    with ClassicEnvs("CartPole-v1", 8, seed, transform, 3) as envs:
+        data, _ = collect(envs, random_policy(2, np.random.default_rng(seed)), n)
+        return data, envs.map
 
 
 def read_json(path: Path) -> dict:
