@@ -244,8 +244,8 @@ def test_ctrl_c_saves_a_checkpoint_and_exits_non_zero(repo: Path):
     assert proc.poll() is None, seen.decode(errors="replace")
     assert b"loss=" in seen, "no update within 300 s"
     os.set_blocking(proc.stderr.fileno(), True)
-    # Ctrl-C again if the first was lost (seen once on a loaded machine: training went on); a save
-    # takes well under a second, so a minute later the second cannot cut one short.
+    # Ctrl-C again if training goes on after the first (a lost SIGINT); a save takes well under a
+    # second, so a minute later the second cannot cut one short.
     for _ in range(3):
         os.killpg(proc.pid, signal.SIGINT)
         try:
@@ -255,7 +255,8 @@ def test_ctrl_c_saves_a_checkpoint_and_exits_non_zero(repo: Path):
             continue
     else:
         os.killpg(proc.pid, signal.SIGKILL)
-        raise AssertionError("train_source went on after three SIGINTs")
+        proc.wait()
+        raise AssertionError("train_source went on after three SIGINTs:\n" + seen.decode(errors="replace"))
     err = (seen + rest).decode(errors="replace")
     assert proc.returncode == 130, err
     assert "interrupted: checkpoint saved" in err

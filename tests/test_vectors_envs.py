@@ -27,7 +27,6 @@ def test_target_maps_are_seeded_invertible_and_of_their_kind(name):
     assert VectorMap.from_attrs(a.attrs()).matrix.tolist() == m.tolist()
 
 
-
 def test_unknown_vector_transform_and_game_are_named():
     with pytest.raises(KtError, match="target.transform: 'rot90'"):
         vector_map("rot90", 4, 0)
@@ -35,7 +34,6 @@ def test_unknown_vector_transform_and_game_are_named():
         ClassicEnvs("CartPol-v1", 1, 0)
     with pytest.raises(KtError, match="needs discrete actions"):
         ClassicEnvs("Pendulum-v1", 1, 0)
-
 
 
 def test_real_cartpole_through_a_target_map_with_same_step_autoreset():
@@ -54,7 +52,6 @@ def test_real_cartpole_through_a_target_map_with_same_step_autoreset():
                 # the final state is the end of the old game, obs already the start of a new one
                 assert (np.abs(s.final_obs[done][:, 2]) > 0.2).all() and (np.abs(s.obs[done]) < 0.06).all()
         assert ended
-
 
 
 def test_random_play_and_collection_on_cartpole():

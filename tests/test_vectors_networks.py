@@ -26,7 +26,6 @@ def test_vector_networks_shapes_and_gradient_through_frozen_q():
     assert mlp(x).shape == (5, 4)
 
 
-
 def test_generator_standardises_with_memory_statistics():
     g = build_generator("linear", dim=2, hidden=4)
     rng = np.random.default_rng(0)
@@ -39,7 +38,6 @@ def test_generator_standardises_with_memory_statistics():
         y = g(torch.from_numpy(x_in)).numpy()
     np.testing.assert_allclose(y.mean(0), x_out.mean(0), atol=1e-3)
     np.testing.assert_allclose(y.std(0), x_out.std(0), rtol=1e-3)
-
 
 
 def test_models_of_vector_states_round_trip_through_their_files(tmp_path):
