@@ -226,13 +226,22 @@ def test_killed_correspondence_resumes_from_its_checkpoint(repo: Path):
     assert read_json(repo / "metrics/correspondence.json")["steps"] == 200
 
 
+def _sigint_as_in_a_terminal() -> None:
+    """In the child before it starts: SIGINT delivered and at its default, as in a shell with job
+    control. A child inherits an ignored or blocked SIGINT from its parent, and Python then never
+    raises KeyboardInterrupt: inside the whole suite train_source went on after three SIGINTs."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
 def test_ctrl_c_saves_a_checkpoint_and_exits_non_zero(repo: Path):
     # only Ctrl-C saves a checkpoint
     _set_params(repo, {"source.total_steps": 10_000_000, "source.checkpoint_seconds": 1e6})
     cmd = [sys.executable, "stages/train_source.py", "--model", "models/q_source.pt",
            "--metrics", "metrics/source.json", "--curve", "metrics/plots/source_curve.csv"]
     proc = subprocess.Popen(cmd, cwd=repo, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            env={**os.environ, "DVC_NO_ANALYTICS": "1"}, start_new_session=True)
+                            env={**os.environ, "DVC_NO_ANALYTICS": "1"}, start_new_session=True,
+                            preexec_fn=_sigint_as_in_a_terminal)
     # Wait until the progress bar reports a loss (an update has run), however slow the machine.
     os.set_blocking(proc.stderr.fileno(), False)
     seen, deadline = b"", time.time() + 300
