@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 from ktrl.cli import run_stage, stage_parser
-from ktrl.collect import collect_memory
+from ktrl.collect import SEED_OFFSET, collect_memory
 from ktrl.io import dir_bytes, write_json
 from ktrl.memory import write_memory
 from ktrl.params import load_params
 from ktrl.resources import memory_store_bytes, require_free_disk
-from ktrl.runtime import resolve_device, seed_everything
+from ktrl.runtime import make_rngs, resolve_device, seed_everything
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -22,7 +22,8 @@ def main(argv: list[str] | None = None) -> None:
     require_free_disk(args.out, memory_store_bytes(params.memory.transitions), f"the {args.role} memory")
     device = resolve_device(params.device)
     seed_everything(params.seed)
-    data, attrs, scores = collect_memory(params, args.role, device, args.model)
+    rng = make_rngs(params.seed + SEED_OFFSET[args.role]).numpy
+    data, attrs, scores = collect_memory(params, args.role, rng, device, args.model)
     write_memory(args.out, data, attrs, params.memory.chunk_transitions)
     role = args.role
     write_json(args.metrics, {

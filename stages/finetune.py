@@ -6,12 +6,12 @@ from __future__ import annotations
 from ktrl.checkpoint import Checkpointer
 from ktrl.cli import run_stage, stage_parser
 from ktrl.config import section_dict
-from ktrl.finetune import ARMS, finetune
+from ktrl.finetune import ARMS, SEED_OFFSET, finetune
 from ktrl.formats.registry import check_model_fits, load_generator, load_qnetwork, save_qnetwork
 from ktrl.io import write_csv, write_json
 from ktrl.params import load_params
 from ktrl.resources import MODEL_STAGE_BYTES, require_free_disk
-from ktrl.runtime import resolve_device, seed_everything
+from ktrl.runtime import make_rngs, resolve_device, seed_everything
 
 CURVE_COLUMNS = ["step", "games", "reward", "seconds", "eps", "loss"]
 
@@ -32,7 +32,9 @@ def main(argv: list[str] | None = None) -> None:
     params = load_params(args.params)
     require_free_disk(args.model, MODEL_STAGE_BYTES, f"finetune_{args.arm}")
     device = resolve_device(params.device)
-    seed_everything(params.seed)
+    seed_everything(params.seed)  # a new network (arm scratch) draws its weights from here
+    seed = params.seed + SEED_OFFSET
+    rngs = make_rngs(seed)
     q_net = (check_model_fits(args.q_source, *load_qnetwork(args.q_source, device), params.env)
              if args.q_source else None)
     g_t = load_generator(args.g_target, device) if args.arm == "transfer" else None
@@ -41,7 +43,7 @@ def main(argv: list[str] | None = None) -> None:
            "finetune": section_dict(params.finetune)}
     deps = [d for d in (args.q_source, args.g_target if args.arm == "transfer" else None) if d]
     ckpt = Checkpointer(f"finetune_{args.arm}", key, deps)
-    result = finetune(params, args.arm, device, ckpt, q_net, g_t)
+    result = finetune(params, args.arm, seed, rngs, device, ckpt, q_net, g_t)
     curve = [p for p in result.log.curve if p["games"] > 0]
     metrics = {"arm": args.arm, "env_steps": result.log.steps, "games": result.log.games,
                "final_window_reward": curve[-1]["reward"] if curve else None,

@@ -33,7 +33,6 @@ def main(argv: list[str] | None = None) -> None:
     params = load_params(args.params)
     require_free_disk(args.model, MODEL_STAGE_BYTES, "learn_correspondence")
     device = resolve_device(params.device)
-    seed_everything(params.seed)
     q_net = check_model_fits(args.q_source, *load_qnetwork(args.q_source, device), params.env)
     env_model = check_model_fits(args.env_model, load_env_model(args.env_model, device), {}, params.env)
     fmt = state_format(params.env)
@@ -45,8 +44,10 @@ def main(argv: list[str] | None = None) -> None:
            "correspondence": section_dict(params.correspondence)}
     deps = [args.q_source, args.env_model, args.source_memory, args.target_memory]
     ckpt = Checkpointer("learn_correspondence", key, deps)
+    rngs = seed_everything(params.seed, device)  # after loading: the generators' weights draw from here
     out = learn_correspondence(params.correspondence, LossSettings.of(params), TargetTask.of(params),
-                               params.seed, q_net, env_model, mem_s, mem_t, device, ckpt, attrs_t=attrs_t)
+                               params.seed, rngs, q_net, env_model, mem_s, mem_t, device, ckpt,
+                               attrs_t=attrs_t)
     with atomic_path(args.strips) as tmp:
         tmp.mkdir()
         evals = {e["step"]: e for e in out.eval_curve}

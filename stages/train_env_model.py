@@ -28,13 +28,14 @@ def main(argv: list[str] | None = None) -> None:
     params = load_params(args.params)
     require_free_disk(args.model, MODEL_STAGE_BYTES, "train_env_model")
     device = resolve_device(params.device)
-    seed_everything(params.seed)
     fmt = state_format(params.env)
     data, attrs = read_memory(args.memory, expect={"role": "source", "state_format": fmt.name})
     c = params.env_model
     ckpt = Checkpointer("train_env_model", {"seed": params.seed, "env_model": section_dict(c)}, [args.memory])
-    model, metrics = fmt.train_env_model(data, int(attrs["n_actions"]), c, device, params.seed, ckpt)
-    _, val = split_indices(len(data.action), c.val_fraction, np.random.default_rng(params.seed))
+    rngs = seed_everything(params.seed)
+    split = split_indices(len(data.action), c.val_fraction, rngs.numpy)
+    model, metrics = fmt.train_env_model(data, split, int(attrs["n_actions"]), c, device, rngs.numpy, ckpt)
+    val = split[1]
     show = val[np.linspace(0, len(val) - 1, min(fmt.layout.transitions, len(val))).astype(int)]
     save_env_model(args.model, model, {k: v for k, v in metrics.items() if k != "history"})
     save_png(args.strip, fmt.env_model_picture(model, data, show, device),

@@ -24,10 +24,10 @@ def main(argv: list[str] | None = None) -> None:
     params = load_params(args.params)
     require_free_disk(args.model, MODEL_STAGE_BYTES, "train_source")
     device = resolve_device(params.device)
-    seed_everything(params.seed)
+    rngs = seed_everything(params.seed)
     key = {"seed": params.seed, "env": section_dict(params.env), "source": section_dict(params.source)}
     ckpt = Checkpointer("train_source", key)
-    outcome = train_source(params, device, ckpt)
+    outcome = train_source(params, rngs, device, ckpt)
     save_qnetwork(args.model, outcome.net, {"game": params.env.game, "algo": params.source.algo,
                                             "eval_epsilon": params.source.eval_epsilon, **outcome.metrics})
     write_csv(args.curve, outcome.curve, CURVE_COLUMNS)

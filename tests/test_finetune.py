@@ -12,6 +12,7 @@ from ktrl.formats.frames.envs import AtariEnvs
 from ktrl.formats.frames.format import FRAMES
 from ktrl.formats.frames.generators import RotationGenerator, build_generator
 from ktrl.formats.frames.networks import QNetwork
+from ktrl.runtime import make_rngs
 
 
 def _curve(rewards, games_per_point=10, every=100):
@@ -82,8 +83,8 @@ def test_finetune_learns_q_and_leaves_g_alone(tmp_path, arm):
     with torch.no_grad():
         g.angle.fill_(1.0)
     q0 = [w.detach().clone() for w in q.parameters()]
-    result = finetune(params, arm, torch.device("cpu"), Checkpointer("t", {}, root=tmp_path), q,
-                      g if arm == "transfer" else None, progress=False)
+    result = finetune(params, arm, 1, make_rngs(1), torch.device("cpu"), Checkpointer("t", {}, root=tmp_path),
+                      q, g if arm == "transfer" else None, progress=False)
     assert result.log.steps >= params.finetune.total_steps
     assert float(g.angle.detach()) == 1.0
     assert any(not torch.equal(a, b) for a, b in zip(q0, q.parameters(), strict=True))

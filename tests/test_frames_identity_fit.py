@@ -10,6 +10,7 @@ from ktrl.errors import KtError
 from ktrl.formats.frames.identity_fit import identity_fit
 from ktrl.formats.frames.networks import QNetwork
 from ktrl.play import Transitions
+from ktrl.runtime import seed_everything
 
 
 def _params(**target):
@@ -27,7 +28,8 @@ def test_identity_fit_learns_towards_the_copy_and_plays_the_target_task():
                       np.zeros(n, bool))
     torch.manual_seed(0)
     q_net = QNetwork(6, 0.25, True).eval().requires_grad_(False)
-    points = identity_fit(_params(transform="identity"), q_net, mem, updates=30, evals=2, games=1)
+    points = identity_fit(_params(transform="identity"), q_net, mem, seed_everything(0).numpy, updates=30,
+                          evals=2, games=1)
     assert [p.update for p in points] == [15, 30]
     assert all(-21.0 <= p.mean_reward <= 21.0 for p in points)
     assert points[-1].l1 < points[0].l1  # it learns the copy
@@ -35,4 +37,4 @@ def test_identity_fit_learns_towards_the_copy_and_plays_the_target_task():
 
 def test_identity_fit_refuses_a_target_that_is_not_the_identity():
     with pytest.raises(KtError, match="target.transform"):
-        identity_fit(_params(transform="rot90"), None, None, updates=1, evals=1, games=1)
+        identity_fit(_params(transform="rot90"), None, None, None, updates=1, evals=1, games=1)

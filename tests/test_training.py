@@ -28,7 +28,7 @@ def test_same_seed_same_weights(tmp_path, train):
     params = _params(total_steps=512 if train is train_pqn else 400)
     nets = []
     for i in range(2):
-        seed_everything(0)  # as the stage does: network initialisation draws from torch's global RNG
+        rngs = seed_everything(0)  # as the stage does: network initialisation draws from torch's global RNG
         ckpt = Checkpointer("t", {"run": i}, root=tmp_path)
-        nets.append(train(params.source, params.env, 0, torch.device("cpu"), ckpt, progress=False).net)
+        nets.append(train(params.source, params.env, 0, rngs, torch.device("cpu"), ckpt, progress=False).net)
     torch.testing.assert_close(_weights(nets[0]), _weights(nets[1]), rtol=0, atol=0)

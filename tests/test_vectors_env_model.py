@@ -7,6 +7,7 @@ import torch
 from conftest import cartpole_memory
 
 from ktrl.config import EnvModelConfig
+from ktrl.env_model_fit import split_indices
 from ktrl.formats.registry import (
     load_env_model,
     save_env_model,
@@ -19,7 +20,9 @@ def test_vector_env_model_beats_copying_and_uses_the_action(tmp_path):
     data, _ = cartpole_memory()
     cfg = EnvModelConfig(filters=8, blocks=3, epochs=5, batch_size=64, lr=0.003, val_fraction=0.1, hidden=64,
                          change_weight=5.0, dead_zone=0.05, bf16=False)
-    model, m = train_vector_env_model(data, 2, cfg, torch.device("cpu"), 0)
+    rng = np.random.default_rng(0)
+    split = split_indices(len(data.action), cfg.val_fraction, rng)
+    model, m = train_vector_env_model(data, split, 2, cfg, torch.device("cpu"), rng)
     assert m["val_l1"] < 0.2 * m["copy_baseline_val_l1"]
     assert m["val_l1_other_action"] > 3 * m["val_l1"]
     save_env_model(tmp_path / "f.pt", model, {})
@@ -43,8 +46,10 @@ def test_vector_env_model_resumes_from_its_last_epoch(tmp_path, capsys):
     one = EnvModelConfig(filters=8, blocks=3, epochs=1, batch_size=64, lr=0.003, val_fraction=0.1, hidden=16,
                          change_weight=5.0, dead_zone=0.05, bf16=False)
     ckpt = Checkpointer("vec", {"k": 1}, root=tmp_path)
-    _, first = train_vector_env_model(data, 2, one, torch.device("cpu"), 0, ckpt)
+    split = split_indices(len(data.action), one.val_fraction, np.random.default_rng(0))
+    cpu = torch.device("cpu")
+    _, first = train_vector_env_model(data, split, 2, one, cpu, np.random.default_rng(0), ckpt)
     two = dataclasses.replace(one, epochs=2)
-    _, m = train_vector_env_model(data, 2, two, torch.device("cpu"), 0, ckpt)
+    _, m = train_vector_env_model(data, split, 2, two, cpu, np.random.default_rng(0), ckpt)
     assert "resuming from checkpoint at epoch 1" in capsys.readouterr().err
     assert [h["epoch"] for h in m["history"]] == [1, 2] and m["history"][0] == first["history"][0]

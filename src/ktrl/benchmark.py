@@ -38,7 +38,7 @@ from ktrl.play import Transitions
 from ktrl.pqn import train_pqn
 from ktrl.presets import preset_params
 from ktrl.q_views import PreciseQ
-from ktrl.runtime import native_bf16
+from ktrl.runtime import make_rngs, native_bf16
 from ktrl.unit_range import to_unit
 
 
@@ -69,9 +69,9 @@ def learning_steps_per_second(params: Params, algo: str, seconds: float, wrap_en
     with tempfile.TemporaryDirectory() as tmp:
         def timed(steps: int) -> float:
             start = time.perf_counter()
-            train(dataclasses.replace(run, total_steps=steps), params.env, 0, torch.device("cpu"),
-                  Checkpointer("bench", {"s": steps, "t": time.time()}, root=tmp), progress=False,
-                  wrap_envs=wrap_envs)
+            train(dataclasses.replace(run, total_steps=steps), params.env, 0, make_rngs(0),
+                  torch.device("cpu"), Checkpointer("bench", {"s": steps, "t": time.time()}, root=tmp),
+                  progress=False, wrap_envs=wrap_envs)
             return time.perf_counter() - start
 
         # Two run lengths, so that the fixed set-up (64 emulators start in about 10 s) cancels out.

@@ -17,13 +17,15 @@ from ktrl.progress import Progress
 Role = Literal["source", "target"]
 
 
-def collect_memory(params: Params, role: Role, device: torch.device,
+SEED_OFFSET: dict[str, int] = {"source": 1, "target": 2}  # a memory's generators: params.seed + this
+
+
+def collect_memory(params: Params, role: Role, rng: np.random.Generator, device: torch.device,
                    model: str | Path | None = None) -> tuple[Transitions, dict[str, Any], list[float]]:
     """M_S: Q_S's epsilon-greedy policy on the source task. M_T: the uniform random policy on
     the target task, independent of Q_S. Returns the transitions, the store's attributes and the
     scores of the games that ended while collecting."""
     cfg = params.memory
-    rng = np.random.default_rng(params.seed + (1 if role == "source" else 2))
     transform = "identity" if role == "source" else params.target.transform
     env_seed = params.seed + (20_000 if role == "source" else 30_000)
     fmt = state_format(params.env)

@@ -37,6 +37,7 @@ from ktrl.image_pool import ImagePool
 from ktrl.play import Transitions, play_games
 from ktrl.progress import LearningLog
 from ktrl.q_views import PreciseQ
+from ktrl.runtime import Rngs
 from ktrl.training import PeriodicSave
 from ktrl.unit_range import to_unit
 
@@ -296,16 +297,17 @@ class LearnerState:
 
 
 def learn_correspondence(cfg: CorrespondenceConfig, loss: LossSettings, task: TargetTask, seed: int,
-                         q_net: nn.Module, env_model: nn.Module, mem_s: Transitions, mem_t: Transitions,
+                         rngs: Rngs, q_net: nn.Module, env_model: nn.Module, mem_s: Transitions,
+                         mem_t: Transitions,
                          device: torch.device, ckpt: Checkpointer, progress: bool = True,
                          attrs_t: dict[str, Any] | None = None) -> CorrespondenceOutcome:
     """Learn G_T from the memories through the frozen Q_S and F_S, scoring it on `task` every
     cfg.eval_every updates; `attrs_t` (the target memory's attributes) lets vector states draw
-    their pictures against the true target map."""
+    their pictures against the true target map. Batches, the image pools and the angle search
+    draw from rngs.numpy, instance noise from rngs.torch (on `device`), the networks' initial
+    weights from torch's global generator as the stage seeded it; evaluation games from `seed`."""
     fmt = task.fmt
-    rng = np.random.default_rng(seed)
-    torch.manual_seed(seed)
-    noise = torch.Generator(device=device).manual_seed(seed)
+    rng, noise = rngs
     for frozen in (q_net, env_model):
         frozen.eval().requires_grad_(False)
     q = PreciseQ(q_net)

@@ -20,10 +20,11 @@ from ktrl.formats.registry import state_format
 from ktrl.losses import huber_loss, td_target
 from ktrl.progress import LearningLog, linear_schedule
 from ktrl.replay import ReplayMemory
+from ktrl.runtime import Rngs
 from ktrl.training import PeriodicSave, TrainResult, finish
 
 
-def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.device,
+def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, device: torch.device,
               ckpt: Checkpointer, progress: bool = True, net: nn.Module | None = None,
               target_task: TargetConfig | None = None,
               wrap_envs: Callable[[Envs], Envs] | None = None) -> TrainResult:
@@ -32,7 +33,7 @@ def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.de
     not require grad stay fixed). `wrap_envs` may put a fixed map between the environments and the agent (a
     correspondence). Frames only: the replay memory stores each frame of a stack once."""
     p = cfg.dqn
-    rng = np.random.default_rng(seed)
+    rng = rngs.numpy
     chunk = 1000  # agent steps between progress and checkpoint checks
     num_chunks = math.ceil(cfg.total_steps / chunk)
     fmt = state_format(env_cfg)

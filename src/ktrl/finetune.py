@@ -29,6 +29,7 @@ from ktrl.envs import Envs, Step
 from ktrl.formats.base import StateFormat
 from ktrl.formats.registry import state_format
 from ktrl.pqn import train_pqn
+from ktrl.runtime import Rngs
 from ktrl.training import TrainResult
 from ktrl.unit_range import to_unit
 
@@ -106,14 +107,18 @@ def arm_start(arm: Arm, q_source: nn.Module | None, g_target: nn.Module | None, 
     return q_source, lambda envs: MappedEnvs(envs, g_target, device, fmt)
 
 
-def finetune(params: Params, arm: Arm, device: torch.device, ckpt: Checkpointer,
+SEED_OFFSET = 20_000  # a fine-tuning arm's seed is params.seed + SEED_OFFSET: games unseen by Q_S
+
+
+def finetune(params: Params, arm: Arm, seed: int, rngs: Rngs, device: torch.device, ckpt: Checkpointer,
              q_source: nn.Module | None = None, g_target: nn.Module | None = None,
              progress: bool = True) -> TrainResult:
-    """Learn on the target task from the arm's starting network; the curve has games played."""
+    """Learn on the target task from the arm's starting network (environment seeds from `seed`,
+    draws from `rngs`; every arm is given the same); the curve has games played."""
     cfg = arm_settings(params, arm)
     train = train_pqn if cfg.algo == "pqn" else train_dqn
     net, wrap = arm_start(arm, q_source, g_target, device, state_format(params.env))
-    return train(cfg, params.env, params.seed + 20_000, device, ckpt, progress, net=net,
+    return train(cfg, params.env, seed, rngs, device, ckpt, progress, net=net,
                  target_task=params.target, wrap_envs=wrap)
 
 

@@ -22,6 +22,7 @@ from ktrl.envs import Envs, EpisodeTracker
 from ktrl.formats.registry import state_format
 from ktrl.losses import q_lambda_returns
 from ktrl.progress import LearningLog, linear_schedule
+from ktrl.runtime import Rngs
 from ktrl.training import PeriodicSave, TrainResult, finish
 
 
@@ -34,7 +35,7 @@ def _max_q(net: nn.Module, obs: np.ndarray, device: torch.device, bf16: bool) ->
         return net(torch.from_numpy(obs).to(device)).max(1).values.float().cpu()
 
 
-def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.device,
+def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, device: torch.device,
               ckpt: Checkpointer, progress: bool = True, net: nn.Module | None = None,
               target_task: TargetConfig | None = None,
               wrap_envs: Callable[[Envs], Envs] | None = None) -> TrainResult:
@@ -47,8 +48,7 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, device: torch.de
     batch = n * horizon
     num_updates = math.ceil(cfg.total_steps / batch)
     minibatch = max(1, batch // p.minibatches)
-    rng = np.random.default_rng(seed)
-    gen = torch.Generator().manual_seed(seed)
+    rng, gen = rngs
 
     fmt = state_format(env_cfg)
     probe = fmt.open_envs(env_cfg, 1, seed)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import random
 import sys
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -11,13 +12,28 @@ import torch
 from ktrl.errors import KtError
 
 
-def seed_everything(seed: int) -> tuple[np.random.Generator, torch.Generator]:
-    """Seed python, numpy and torch globally (for library code that reads them) and return the
-    explicit generators that our own code takes as arguments."""
+class Rngs(NamedTuple):
+    """A stage's random generators: made once by the stage from its seed and passed to whatever
+    draws; no library function seeds itself. (A set of evaluation games is named by an int seed
+    instead, so that every policy it scores faces the same games and the same exploration.)"""
+
+    numpy: np.random.Generator
+    torch: torch.Generator
+
+
+def make_rngs(seed: int, device: torch.device | None = None) -> Rngs:
+    """Fresh generators from `seed` (the torch one on `device`, the CPU by default)."""
+    return Rngs(np.random.default_rng(seed),
+                torch.Generator(device=device or torch.device("cpu")).manual_seed(seed))
+
+
+def seed_everything(seed: int, device: torch.device | None = None) -> Rngs:
+    """Seed python, numpy and torch globally (network initialisation draws from torch's global
+    generator) and return the explicit generators, from the same seed."""
     random.seed(seed)
     np.random.seed(seed)
     torch.manual_seed(seed)
-    return np.random.default_rng(seed), torch.Generator().manual_seed(seed)
+    return make_rngs(seed, device)
 
 
 def resolve_device(name: str) -> torch.device:

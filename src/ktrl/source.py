@@ -15,6 +15,7 @@ from ktrl.dqn import train_dqn
 from ktrl.formats.registry import state_format
 from ktrl.play import epsilon_greedy, greedy_policy, play_games
 from ktrl.pqn import train_pqn
+from ktrl.runtime import Rngs
 
 
 @dataclass
@@ -33,11 +34,13 @@ def evaluate_q(net: nn.Module, params: Params, games: int, epsilon: float, num_e
         return play_games(envs, policy, games)
 
 
-def train_source(params: Params, device: torch.device, ckpt: Checkpointer,
+def train_source(params: Params, rngs: Rngs, device: torch.device, ckpt: Checkpointer,
                  progress: bool = True) -> SourceOutcome:
+    """Q_S learnt with params.source's algorithm (drawing from `rngs`; environment seeds from
+    params.seed), then scored greedily on games of seeds it never trained on."""
     cfg = params.source
     train = train_pqn if cfg.algo == "pqn" else train_dqn
-    result = train(cfg, params.env, params.seed, device, ckpt, progress)
+    result = train(cfg, params.env, params.seed, rngs, device, ckpt, progress)
     train_seconds = result.log.seconds
     # Evaluation seeds differ from training seeds: the agent is measured on games it never saw.
     scores = evaluate_q(result.net, params, cfg.eval_games, cfg.eval_epsilon, cfg.eval_envs,

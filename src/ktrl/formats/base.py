@@ -143,10 +143,11 @@ class StateFormat(ABC):
         ...
 
     @abstractmethod
-    def train_env_model(self, data: Transitions, n_actions: int, cfg: EnvModelConfig,
-                        device: torch.device, seed: int, ckpt: Checkpointer | None = None
-                        ) -> tuple[nn.Module, dict[str, Any]]:
-        """F_S fitted on M_S, and its metrics (val_l1 beside copy_baseline_val_l1 and more)."""
+    def train_env_model(self, data: Transitions, split: tuple[np.ndarray, np.ndarray], n_actions: int,
+                        cfg: EnvModelConfig, device: torch.device, rng: np.random.Generator,
+                        ckpt: Checkpointer | None = None) -> tuple[nn.Module, dict[str, Any]]:
+        """F_S fitted on the training rows of M_S (split = training rows, held-out rows; batches
+        drawn from `rng`), and its metrics (val_l1 beside copy_baseline_val_l1 and more)."""
         ...
 
     # --- pictures ---

@@ -47,6 +47,7 @@ from ktrl.memory import read_memory
 from ktrl.params import load_params
 from ktrl.play import Transitions
 from ktrl.q_views import PreciseQ
+from ktrl.runtime import seed_everything
 from ktrl.unit_range import to_unit
 
 
@@ -148,8 +149,7 @@ def main(argv: list[str] | None = None) -> None:
     params = load_params(args.params)
     if state_format(params.env) is not FRAMES:
         raise KtError(f"env.game: the diagnosis is for frame tasks, not {params.env.game!r}")
-    torch.manual_seed(params.seed)
-    rng = np.random.default_rng(params.seed)
+    rng = seed_everything(params.seed).numpy
     q_net, _ = load_qnetwork(args.q_source, "cpu")
     q_net.requires_grad_(False)
     env_model = set_fp32_output(load_env_model(args.env_model, "cpu").requires_grad_(False))

@@ -25,7 +25,7 @@ from torch import nn
 
 from ktrl.checkpoint import Checkpointer
 from ktrl.config import EnvModelConfig
-from ktrl.env_model_fit import batches, env_model_metrics, fit_epochs, split_indices
+from ktrl.env_model_fit import batches, env_model_metrics, fit_epochs
 from ktrl.formats.frames.generators import ResnetGenerator, init_weights
 from ktrl.play import Transitions
 from ktrl.unit_range import to_unit
@@ -102,13 +102,13 @@ def evaluate_env_model(model: EnvModel, data: Transitions, idx: np.ndarray, rng:
     return {k: v / len(idx) for k, v in sums.items()}
 
 
-def train_env_model(data: Transitions, n_actions: int, cfg: EnvModelConfig, device: torch.device,
-                    seed: int, ckpt: Checkpointer | None = None) -> tuple[EnvModel, dict[str, Any]]:
+def train_env_model(data: Transitions, split: tuple[np.ndarray, np.ndarray], n_actions: int,
+                    cfg: EnvModelConfig, device: torch.device, rng: np.random.Generator,
+                    ckpt: Checkpointer | None = None) -> tuple[EnvModel, dict[str, Any]]:
     """Fit F on the training split with squared error on the new frame, weighted where it moves;
-    measure L1 on the held-out split (`fit_epochs`: checkpoints, resume)."""
-    rng = np.random.default_rng(seed)
-    torch.manual_seed(seed)
-    train_idx, val_idx = split_indices(len(data.action), cfg.val_fraction, rng)
+    measure L1 on the held-out split (`fit_epochs`: checkpoints, resume). `split` is
+    (training rows, held-out rows), as `split_indices` draws them."""
+    train_idx, val_idx = split
     model = EnvModel(n_actions, cfg.filters, cfg.blocks, dead_zone=cfg.dead_zone).to(device)
     model.reset_parameters()
 

@@ -89,8 +89,8 @@ class Frames(StateFormat):
     def env_model(self, n_actions, obs_shape, cfg):
         return EnvModel(n_actions, cfg.filters, cfg.blocks, dead_zone=cfg.dead_zone)
 
-    def train_env_model(self, data, n_actions, cfg, device, seed, ckpt=None):
-        return train_env_model(data, n_actions, cfg, device, seed, ckpt)
+    def train_env_model(self, data, split, n_actions, cfg, device, rng, ckpt=None):
+        return train_env_model(data, split, n_actions, cfg, device, rng, ckpt)
 
     def env_model_picture(self, model, data, idx, device):
         """Rows: the newest frame of s_t, of the real s_t+1, of F_S's prediction, and the absolute

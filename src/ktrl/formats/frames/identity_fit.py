@@ -29,6 +29,7 @@ from ktrl.gan_losses import motion_weights
 from ktrl.memory import read_memory
 from ktrl.params import load_params
 from ktrl.play import Transitions
+from ktrl.runtime import seed_everything
 from ktrl.unit_range import to_unit
 
 
@@ -40,16 +41,15 @@ class FitPoint:
     seconds: float
 
 
-def identity_fit(params: Params, q_net: torch.nn.Module, mem: Transitions, updates: int, evals: int,
-                 games: int, lr: float = 0.001) -> list[FitPoint]:
-    """Fit G(s) = s for `updates` steps; play `games` games at `evals` evenly spaced points."""
+def identity_fit(params: Params, q_net: torch.nn.Module, mem: Transitions, rng: np.random.Generator,
+                 updates: int, evals: int, games: int, lr: float = 0.001) -> list[FitPoint]:
+    """Fit G(s) = s for `updates` steps (batches drawn from `rng`, G's weights from torch's global
+    generator); play `games` games at `evals` evenly spaced points."""
     if state_format(params.env) is not FRAMES:
         raise KtError(f"env.game: identity_fit is for frame tasks, not {params.env.game!r}")
     if params.target.transform != "identity":
         raise KtError(f"target.transform: identity_fit needs identity, not {params.target.transform!r}")
     cfg = params.correspondence
-    torch.manual_seed(params.seed)
-    rng = np.random.default_rng(params.seed)
     g = build_generator(cfg.generator, cfg.filters, cfg.blocks, downsampling=cfg.downsampling,
                         framewise=cfg.framewise)
     opt = torch.optim.Adam(g.parameters(), lr, betas=(cfg.beta1, cfg.beta2))
@@ -85,7 +85,8 @@ def main(argv: list[str] | None = None) -> None:
     c = params.correspondence
     print(f"{c.generator} {c.filters}x{c.blocks}, downsampling {c.downsampling}, "
           f"cycle_change_weight {c.cycle_change_weight}, batch {c.batch_size}")
-    for p in identity_fit(params, q_net, mem, args.updates, args.evals, args.games):
+    rngs = seed_everything(params.seed)
+    for p in identity_fit(params, q_net, mem, rngs.numpy, args.updates, args.evals, args.games):
         print(f"update {p.update:6d}  l1 {p.l1:.4f}  mean reward over {args.games} games "
               f"{p.mean_reward:6.2f}  ({p.seconds:.0f} s)", flush=True)
 

@@ -18,7 +18,7 @@ from torch import nn
 
 from ktrl.checkpoint import Checkpointer
 from ktrl.config import EnvModelConfig
-from ktrl.env_model_fit import env_model_metrics, fit_epochs, split_indices
+from ktrl.env_model_fit import env_model_metrics, fit_epochs
 from ktrl.formats.vectors.networks import mlp
 from ktrl.play import Transitions
 
@@ -69,14 +69,12 @@ def evaluate_vector_env_model(model: VectorEnvModel, data: Transitions, idx: np.
             "sensitivity": float((pred_other - pred).abs().mean())}
 
 
-def train_vector_env_model(data: Transitions, n_actions: int, cfg: EnvModelConfig, device: torch.device,
-                           seed: int, ckpt: Checkpointer | None = None
-                           ) -> tuple[VectorEnvModel, dict[str, Any]]:
+def train_vector_env_model(data: Transitions, split: tuple[np.ndarray, np.ndarray], n_actions: int,
+                           cfg: EnvModelConfig, device: torch.device, rng: np.random.Generator,
+                           ckpt: Checkpointer | None = None) -> tuple[VectorEnvModel, dict[str, Any]]:
     """Fit F (cfg.hidden units) with squared error on the normalised change; L1 on the held-out
-    split (`fit_epochs`: checkpoints, resume)."""
-    rng = np.random.default_rng(seed)
-    torch.manual_seed(seed)
-    train_idx, val_idx = split_indices(len(data.action), cfg.val_fraction, rng)
+    split (`fit_epochs`: checkpoints, resume). `split` is (training rows, held-out rows)."""
+    train_idx, val_idx = split
     model = VectorEnvModel(n_actions, data.obs.shape[1], cfg.hidden)
     model.fit_scales(data.obs[train_idx], data.next_obs[train_idx])
     model.to(device)

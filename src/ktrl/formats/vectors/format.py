@@ -93,8 +93,8 @@ class Vectors(StateFormat):
     def env_model(self, n_actions, obs_shape, cfg):
         return VectorEnvModel(n_actions, obs_shape[0], cfg.hidden)
 
-    def train_env_model(self, data, n_actions, cfg, device, seed, ckpt=None):
-        return train_vector_env_model(data, n_actions, cfg, device, seed, ckpt)
+    def train_env_model(self, data, split, n_actions, cfg, device, rng, ckpt=None):
+        return train_vector_env_model(data, split, n_actions, cfg, device, rng, ckpt)
 
     def env_model_picture(self, model, data, idx, device):
         """One row per dimension: the real change s_t+1 - s_t over F_S's predicted change, each
