@@ -59,9 +59,13 @@ memory:
   source_epsilon: 0.05
 
 target:
-  transform: rot90      # frames: identity | rot90 | rot180 | rot270 | hflip | vflip
+  transform: rot90      # frames: identity | rot90 | rot180 | rot270 | hflip | vflip | transpose
+                        #   | antitranspose | zoom | shift | invert | gamma, or a+b (rot90+invert)
                         # vector states: identity | orthogonal | signed_permutation | affine
   map_seed: 0           # draws the map of a vector-state transform
+  zoom: 1.2             # transform zoom: the centre 1/1.2 of each side, enlarged back to 84x84
+  shift: [6, -4]        # transform shift: 6 pixels right, 4 up
+  gamma: 2.0            # transform gamma: grey level 255 (x / 255) ** 2
 
 env_model:
   filters: 8

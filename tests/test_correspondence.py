@@ -91,7 +91,7 @@ def test_angle_search_finds_the_inverse_of_an_unknown_quarter_turn(kind, lambdas
     that undoes the turn makes L_M small, and the search finds it from the data alone (with a
     ResNet in front, scoring the rotation layer alone; the ResNet is back afterwards)."""
     from ktrl.correspondence import search_angle
-    from ktrl.formats.frames.envs import apply_transform
+    from ktrl.formats.frames.transforms import apply_transform
     from ktrl.formats.frames.generators import rotation_of
 
     models, opts, pools, batch, q_net, f, weights, cfg = _setup(kind, lambdas)

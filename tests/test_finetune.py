@@ -12,6 +12,7 @@ from ktrl.formats.frames.envs import AtariEnvs
 from ktrl.formats.frames.format import FRAMES
 from ktrl.formats.frames.generators import RotationGenerator, build_generator
 from ktrl.formats.frames.networks import QNetwork
+from ktrl.formats.frames.transforms import FrameTransform
 from ktrl.runtime import make_rngs
 
 
@@ -48,7 +49,7 @@ def test_mapped_envs_show_the_agent_g_of_the_target_frames():
     """Through G = the inverse turn, rotated Pong looks exactly like Pong to the agent."""
     params = parse(Params, tiny_params(), "params.yaml: ")
     g = RotationGenerator(-90.0)
-    with AtariEnvs(params.env, 2, 3) as plain, AtariEnvs(params.env, 2, 3, "rot90") as turned:
+    with AtariEnvs(params.env, 2, 3) as plain, AtariEnvs(params.env, 2, 3, FrameTransform("rot90")) as turned:
         mapped = MappedEnvs(turned, g, torch.device("cpu"), FRAMES)
         assert not g.training and not g.angle.requires_grad
         obs_plain, obs_mapped = plain.reset(), mapped.reset()

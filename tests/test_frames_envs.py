@@ -1,14 +1,16 @@
 import numpy as np
 
 from ktrl.config import EnvConfig
-from ktrl.formats.frames.envs import AtariEnvs, apply_transform
+from ktrl.formats.frames.envs import AtariEnvs
+from ktrl.formats.frames.transforms import FrameTransform, apply_transform
 from ktrl.play import collect, play_games, random_policy
 
 PONG = EnvConfig("pong", 4, 30, 0.0, 2)
 
 
 def test_real_pong_shapes_and_target_transform():
-    with AtariEnvs(PONG, 2, seed=3) as src, AtariEnvs(PONG, 2, seed=3, transform="rot90") as tgt:
+    turned = FrameTransform("rot90")
+    with AtariEnvs(PONG, 2, seed=3) as src, AtariEnvs(PONG, 2, seed=3, transform=turned) as tgt:
         a, b = src.reset(), tgt.reset()
         assert a.shape == (2, 4, 84, 84) and a.dtype == np.uint8 and src.n_actions == 6
         np.testing.assert_array_equal(b, apply_transform(a, "rot90"))

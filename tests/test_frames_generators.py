@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from ktrl.formats.frames.envs import apply_transform
+from ktrl.formats.frames.transforms import apply_transform
 from ktrl.formats.frames.generators import (
     FramewiseGenerator,
     PatchDiscriminator,

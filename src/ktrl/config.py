@@ -118,11 +118,15 @@ class MemoryConfig:
 class TargetConfig:
     """The target task: the source task seen through a transform of every state."""
 
-    transform: Literal["identity", "rot90", "rot180", "rot270", "hflip", "vflip", "orthogonal",
-                       "signed_permutation", "affine"] = field(
-        "frames: a transform of every frame (identity, rot90, rot180, rot270, hflip, vflip); "
-        "vector states: a seeded map (identity, orthogonal, signed_permutation, affine)")
+    transform: str = field(
+        "frames: identity, rot90, rot180, rot270, hflip, vflip, transpose, antitranspose, zoom, shift, "
+        "invert, gamma, or a composition applied left to right (rot90+invert); vector states: a seeded "
+        "map (identity, orthogonal, signed_permutation, affine)")
     map_seed: int = field("seed that draws the map of a vector-state transform", ge=0)
+    zoom: float = field("frames, transform zoom: the centre 1/zoom of each side enlarged to the frame",
+                        ge=1.0, le=1.5)
+    shift: tuple[int, int] = field("frames, transform shift: [dx, dy] pixels right and down", ge=-20, le=20)
+    gamma: float = field("frames, transform gamma: grey level 255 (x / 255) ** gamma", ge=0.3, le=3.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -258,6 +262,12 @@ def _check_value(tp: Any, value: Any, where: str, meta: dict[str, Any]) -> Any:
         if value not in choices:
             raise ConfigError(f"{where}: must be one of {', '.join(map(str, choices))}, got {value!r}")
         return value
+    if origin is tuple:
+        kinds = typing.get_args(tp)
+        if not isinstance(value, (list, tuple)) or len(value) != len(kinds):
+            raise ConfigError(f"{where}: must be a list of {len(kinds)} values, got {value!r}")
+        return tuple(_check_value(k, v, f"{where}[{i}]", meta) for i, (k, v) in enumerate(zip(kinds, value,
+                                                                                          strict=True)))
     if origin in (typing.Union, types.UnionType):
         raise TypeError(f"unsupported config type at {where}")
     if tp is bool:

@@ -46,7 +46,7 @@ class StateFormat(ABC):
     name: str  # as recorded in a memory's attributes (state_format)
     kind_words: str  # how an error message names its states ("frames", "vector states")
     game_example: str  # for an error on an unknown game ("an ALE ROM id such as pong")
-    transforms: tuple[str, ...]  # the values of target.transform, "identity" first
+    transforms: tuple[str, ...]  # the values of target.transform (frames: its parts), "identity" first
     generators: tuple[str, ...]  # the values of correspondence.generator
     files: ModelFiles
     layout: PictureLayout
@@ -61,6 +61,10 @@ class StateFormat(ABC):
     def suggestions(self, game: str) -> list[str]:
         """Games of this format close to an unknown `game`, for its error message."""
         return []
+
+    def unknown_transform(self, spec: str) -> str | None:
+        """The part of target.transform `spec` that does not apply to this format, or None."""
+        return None if spec in self.transforms else spec
 
     def check_params(self, params: Params, where: str) -> None:
         """Refuse, with a ConfigError naming the key, a param that does not apply to this format

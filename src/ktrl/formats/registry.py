@@ -59,9 +59,12 @@ def check_params(params: Params, where: str = "params.yaml: ") -> Params:
     """Refuse a transform, generator or key that does not fit env.game's state format."""
     fmt = state_format(params.env)
     game = params.env.game
-    if params.target.transform not in fmt.transforms:
-        raise ConfigError(f"{where}target.transform: {params.target.transform!r} does not apply to "
-                          f"{fmt.kind_words} of env.game {game!r} (use {', '.join(fmt.transforms)})")
+    spec = params.target.transform
+    bad = fmt.unknown_transform(spec)
+    if bad is not None:
+        part = f" (in {spec!r})" if bad != spec else ""
+        raise ConfigError(f"{where}target.transform: {bad!r}{part} does not apply to {fmt.kind_words} of "
+                          f"env.game {game!r} (use {', '.join(fmt.transforms)})")
     if params.correspondence.generator not in fmt.generators:
         raise ConfigError(f"{where}correspondence.generator: {params.correspondence.generator!r} does "
                           f"not apply to {fmt.kind_words} of env.game {game!r} "

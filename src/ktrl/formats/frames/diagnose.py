@@ -39,7 +39,7 @@ from ktrl.correspondence import (
     search_angle,
 )
 from ktrl.errors import KtError
-from ktrl.formats.frames.envs import apply_transform, inverse_transform
+from ktrl.formats.frames.transforms import apply_transform, inverse_transform
 from ktrl.formats.frames.format import FRAMES
 from ktrl.formats.frames.generators import set_fp32_output
 from ktrl.formats.registry import load_env_model, load_qnetwork, state_format

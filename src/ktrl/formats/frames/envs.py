@@ -4,10 +4,7 @@ Preprocessing is ale_py's native vector environment, the same that gymnasium 1.x
 `ALE/*` ids: frame skip with a max over the last two frames, 84x84 grayscale, a stack of 4 frames,
 up to `noop_max` no-op actions at the start of each game. Observations are (N,4,84,84) uint8.
 
-Transform convention: a transform acts on the last two axes (height, width) of an array, alike on
-every frame of a stack, and keeps the frame order. `rot90` is numpy's `np.rot90(x, 1, axes=(-2, -1))`,
-a quarter turn counter-clockwise as the frame is displayed; `rot270` the clockwise quarter turn;
-`hflip` mirrors left-right, `vflip` top-bottom.
+The target transforms are in `transforms.py`.
 """
 
 from __future__ import annotations
@@ -23,37 +20,7 @@ from ale_py.vector_env import AtariVectorEnv
 from ktrl.config import EnvConfig
 from ktrl.envs import Step
 from ktrl.errors import KtError
-
-TRANSFORMS = ("identity", "rot90", "rot180", "rot270", "hflip", "vflip")
-_INVERSE = {"identity": "identity", "rot90": "rot270", "rot180": "rot180", "rot270": "rot90",
-            "hflip": "hflip", "vflip": "vflip"}
-
-
-def check_transform(name: str) -> str:
-    """Return `name` if it is a known transform, else raise a one-line error."""
-    if name not in TRANSFORMS:
-        raise KtError(f"unknown target transform {name!r} (known: {', '.join(TRANSFORMS)})")
-    return name
-
-
-def apply_transform(frames: np.ndarray, name: str) -> np.ndarray:
-    """(..., H, W) -> (..., H', W'), contiguous; rotations by 90 degrees swap H and W."""
-    check_transform(name)
-    if name == "identity":
-        return frames
-    if name in ("rot90", "rot180", "rot270"):
-        k = {"rot90": 1, "rot180": 2, "rot270": 3}[name]
-        out = np.rot90(frames, k, axes=(-2, -1))
-    elif name == "hflip":
-        out = frames[..., :, ::-1]
-    else:
-        out = frames[..., ::-1, :]
-    return np.ascontiguousarray(out)
-
-
-def inverse_transform(name: str) -> str:
-    """The transform that undoes `name`."""
-    return _INVERSE[check_transform(name)]
+from ktrl.formats.frames.transforms import FrameTransform
 
 
 @functools.cache
@@ -86,9 +53,10 @@ def check_game(game: str) -> str:
 class AtariEnvs:
     """N copies of one ALE game seen through a target transform, with same-step autoreset."""
 
-    def __init__(self, cfg: EnvConfig, num_envs: int, seed: int, transform: str = "identity"):
+    def __init__(self, cfg: EnvConfig, num_envs: int, seed: int,
+                 transform: FrameTransform | None = None):
         check_game(cfg.game)
-        self.transform = check_transform(transform)
+        self.transform = transform or FrameTransform()
         if num_envs < 1:
             raise KtError(f"num_envs: must be >= 1, got {num_envs}")
         self.num_envs = num_envs
@@ -104,14 +72,14 @@ class AtariEnvs:
 
     def reset(self) -> np.ndarray:
         obs, _ = self._env.reset(seed=self._seed)
-        return apply_transform(obs, self.transform)
+        return self.transform(obs)
 
     def step(self, actions: np.ndarray) -> Step:
         obs, reward, term, trunc, info = self._env.step(np.asarray(actions, dtype=np.int64))
         done = term | trunc
         final = info["final_obs"] if done.any() else obs
-        return Step(apply_transform(obs, self.transform), reward.astype(np.float32),
-                    term.astype(bool), trunc.astype(bool), apply_transform(final, self.transform))
+        return Step(self.transform(obs), reward.astype(np.float32),
+                    term.astype(bool), trunc.astype(bool), self.transform(final))
 
     def close(self) -> None:
         self._env.close()

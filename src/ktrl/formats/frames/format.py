@@ -10,7 +10,7 @@ import torch
 from ktrl.formats.base import ModelFiles, PictureLayout, StateFormat
 from ktrl.formats.frames.env_model import FORMAT as ENV_MODEL_FORMAT
 from ktrl.formats.frames.env_model import EnvModel, train_env_model
-from ktrl.formats.frames.envs import TRANSFORMS, AtariEnvs, ale_games, ale_name
+from ktrl.formats.frames.envs import AtariEnvs, ale_games, ale_name
 from ktrl.formats.frames.figures import frames_strip
 from ktrl.formats.frames.frame_cache import FrameCache, single_frame_map
 from ktrl.formats.frames.generators import (
@@ -23,6 +23,7 @@ from ktrl.formats.frames.generators import (
     set_fp32_output,
 )
 from ktrl.formats.frames.networks import QNetwork
+from ktrl.formats.frames.transforms import TRANSFORMS, FrameTransform
 from ktrl.images import frames_grid
 from ktrl.unit_range import to_unit
 
@@ -44,8 +45,20 @@ class Frames(StateFormat):
     def suggestions(self, game):
         return difflib.get_close_matches(ale_name(game), sorted(ale_games()), n=3)
 
+    def unknown_transform(self, spec):
+        """Any composition of the parts in `transforms` applies (rot90+invert)."""
+        return next((p for p in (q.strip() for q in spec.split("+")) if p not in TRANSFORMS), None)
+
     def open_envs(self, env_cfg, num_envs, seed, target=None):
-        return AtariEnvs(env_cfg, num_envs, seed, target.transform if target else "identity")
+        return AtariEnvs(env_cfg, num_envs, seed, FrameTransform.of(target) if target else None)
+
+    def memory_attrs(self, envs):
+        params = envs.transform.params()
+        return {"state_format": self.name, **({"transform_params": params} if params else {})}
+
+    def target_expect(self, target):
+        params = FrameTransform.of(target).params()
+        return {**super().target_expect(target), **({"transform_params": params} if params else {})}
 
     def state_schema(self, attrs):
         return np.dtype(np.uint8), (4, 84, 84)

@@ -1,0 +1,203 @@
+"""The target transforms of frames: exact, deterministic maps of uint8 frame stacks.
+
+Convention: a transform acts on the last two axes (height, width) of an array, alike on every
+frame of a stack, and keeps the frame order. Coordinates are (row, column), row 0 at the top.
+
+Geometric (the dihedral group of the square, then two that lose the border):
+    identity
+    rot90          numpy's np.rot90(x, 1, axes=(-2, -1)): a quarter turn counter-clockwise as shown
+    rot180, rot270 two and three such turns (rot270: the clockwise quarter turn)
+    hflip          mirror left-right;  vflip: mirror top-bottom
+    transpose      swap the two image axes: out[i, j] = x[j, i] (a mirror in the main diagonal)
+    antitranspose  the mirror in the other diagonal: out[i, j] = x[W-1-j, H-1-i]
+    zoom           crop the centre (round(H / target.zoom) x round(W / target.zoom)), resize it back to
+                   H x W bilinearly (pixel centres aligned), round to the nearest grey level
+    shift          move the picture target.shift = [dx, dy] pixels right and down (negative: left,
+                   up); what comes in from outside is the frame's background, its most frequent value
+Appearance:
+    invert         255 - x
+    gamma          255 (x / 255) ** target.gamma, rounded to the nearest grey level
+A composition is written `a+b` (for example `rot90+invert`) and applied left to right.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Any
+
+import numpy as np
+
+from ktrl.errors import KtError
+
+DIHEDRAL = ("identity", "rot90", "rot180", "rot270", "hflip", "vflip", "transpose", "antitranspose")
+TRANSFORMS = (*DIHEDRAL, "zoom", "shift", "invert", "gamma")  # the parts a transform is made of
+_INVERSE = {"identity": "identity", "rot90": "rot270", "rot180": "rot180", "rot270": "rot90",
+            "hflip": "hflip", "vflip": "vflip", "transpose": "transpose",
+            "antitranspose": "antitranspose", "invert": "invert"}
+# Each dihedral part as the 2x2 matrix that takes an output pixel's centred (row, column) to the
+# input pixel it shows: out[p] = x[M p] (square frames).
+DIHEDRAL_MATRIX = {
+    "identity": ((1, 0), (0, 1)), "rot90": ((0, 1), (-1, 0)), "rot180": ((-1, 0), (0, -1)),
+    "rot270": ((0, -1), (1, 0)), "hflip": ((1, 0), (0, -1)), "vflip": ((-1, 0), (0, 1)),
+    "transpose": ((0, 1), (1, 0)), "antitranspose": ((0, -1), (-1, 0)),
+}
+
+
+def split_transform(spec: str) -> tuple[str, ...]:
+    """The parts of `spec` ('rot90+invert' -> ('rot90', 'invert')); a one-line error names any part
+    that is not a transform."""
+    parts = tuple(p.strip() for p in spec.split("+"))
+    for p in parts:
+        if p not in TRANSFORMS:
+            raise KtError(f"target.transform: unknown part {p!r} in {spec!r} "
+                          f"(known: {', '.join(TRANSFORMS)}; compose with +)")
+    return parts
+
+
+@dataclasses.dataclass(frozen=True)
+class FrameTransform:
+    """A transform spec and the parameters its parts use."""
+
+    spec: str = "identity"
+    zoom: float = 1.0
+    shift: tuple[int, int] = (0, 0)
+    gamma: float = 1.0
+
+    def __post_init__(self) -> None:
+        split_transform(self.spec)
+
+    @classmethod
+    def of(cls, target: Any) -> FrameTransform:
+        """From a TargetConfig (or anything with its attributes)."""
+        return cls(target.transform, float(target.zoom), (int(target.shift[0]), int(target.shift[1])),
+                   float(target.gamma))
+
+    @property
+    def parts(self) -> tuple[str, ...]:
+        return split_transform(self.spec)
+
+    def params(self) -> dict[str, Any]:
+        """The parameters of the parts it has, as a memory records them."""
+        used = set(self.parts)
+        out: dict[str, Any] = {}
+        if "zoom" in used:
+            out["zoom"] = self.zoom
+        if "shift" in used:
+            out["shift"] = list(self.shift)
+        if "gamma" in used:
+            out["gamma"] = self.gamma
+        return out
+
+    def __call__(self, frames: np.ndarray) -> np.ndarray:
+        """(..., H, W) uint8 -> (..., H', W') uint8, contiguous; quarter turns swap H and W."""
+        out = frames
+        for part in self.parts:
+            out = _apply_part(out, part, self)
+        return np.ascontiguousarray(out)
+
+    def dihedral_matrix(self) -> np.ndarray | None:
+        """The 2x2 matrix of the geometric part (out[p] = x[M p] about the centre), when all of it
+        is dihedral; None when it has a zoom or a shift."""
+        m = np.eye(2, dtype=int)
+        for part in self.parts:
+            if part in ("zoom", "shift"):
+                return None
+            if part in DIHEDRAL_MATRIX:
+                m = m @ np.array(DIHEDRAL_MATRIX[part])
+        return m
+
+    def intensity_curve(self, levels: np.ndarray) -> np.ndarray:
+        """What the appearance parts make of each grey level in `levels` (uint8)."""
+        out = levels.astype(np.uint8)
+        for part in self.parts:
+            if part in ("invert", "gamma"):
+                out = _apply_part(out, part, self)
+        return out
+
+
+def _apply_part(x: np.ndarray, part: str, t: FrameTransform) -> np.ndarray:
+    if part == "identity":
+        return x
+    if part in ("rot90", "rot180", "rot270"):
+        return np.rot90(x, {"rot90": 1, "rot180": 2, "rot270": 3}[part], axes=(-2, -1))
+    if part == "hflip":
+        return x[..., :, ::-1]
+    if part == "vflip":
+        return x[..., ::-1, :]
+    if part == "transpose":
+        return np.swapaxes(x, -1, -2)
+    if part == "antitranspose":
+        return np.swapaxes(x, -1, -2)[..., ::-1, ::-1]
+    if part == "invert":
+        return 255 - x
+    if part == "gamma":
+        return _gamma_table(t.gamma)[x]
+    if part == "zoom":
+        return zoom_frames(x, t.zoom)
+    return shift_frames(x, *t.shift)
+
+
+@functools.cache
+def _gamma_table(gamma: float) -> np.ndarray:
+    levels = np.arange(256, dtype=np.float64) / 255.0
+    return np.round(255.0 * levels ** gamma).astype(np.uint8)
+
+
+@functools.cache
+def _resize_matrix(size: int, crop: int) -> np.ndarray:
+    """(size, size) weights that take the centred `crop` pixels of a line of `size` to `size`
+    pixels by linear interpolation, pixel centres aligned."""
+    start = (size - crop) / 2.0
+    pos = start + (np.arange(size) + 0.5) * crop / size - 0.5  # input coordinate of each output pixel
+    pos = np.clip(pos, 0.0, size - 1.0)
+    lo = np.floor(pos).astype(int)
+    hi = np.minimum(lo + 1, size - 1)
+    w = pos - lo
+    m = np.zeros((size, size))
+    m[np.arange(size), lo] += 1.0 - w
+    m[np.arange(size), hi] += w
+    return m
+
+
+def zoom_frames(x: np.ndarray, zoom: float) -> np.ndarray:
+    """The centre of every frame, 1/zoom of each side, enlarged back to the frame's size."""
+    h, w = x.shape[-2:]
+    rows = _resize_matrix(h, max(1, round(h / zoom)))
+    cols = _resize_matrix(w, max(1, round(w / zoom)))
+    out = np.einsum("ij,...jk,lk->...il", rows, x.astype(np.float64), cols)
+    return np.clip(np.round(out), 0, 255).astype(np.uint8)
+
+
+def background(x: np.ndarray) -> np.ndarray:
+    """The most frequent grey level of every frame, shaped to broadcast against it."""
+    flat = x.reshape(-1, x.shape[-2] * x.shape[-1])
+    counts = np.zeros((flat.shape[0], 256), np.int64)
+    np.add.at(counts, (np.arange(flat.shape[0])[:, None], flat), 1)
+    return counts.argmax(1).astype(x.dtype).reshape(*x.shape[:-2], 1, 1)
+
+
+def shift_frames(x: np.ndarray, dx: int, dy: int) -> np.ndarray:
+    """Every frame moved dx pixels right and dy down, the uncovered edge filled with its background."""
+    h, w = x.shape[-2:]
+    out = np.broadcast_to(background(x), x.shape).copy()
+    src_r, dst_r = slice(max(0, -dy), min(h, h - dy)), slice(max(0, dy), min(h, h + dy))
+    src_c, dst_c = slice(max(0, -dx), min(w, w - dx)), slice(max(0, dx), min(w, w + dx))
+    out[..., dst_r, dst_c] = x[..., src_r, src_c]
+    return out
+
+
+def apply_transform(frames: np.ndarray, spec: str, **params: Any) -> np.ndarray:
+    """`FrameTransform(spec, **params)(frames)`."""
+    return FrameTransform(spec, **params)(frames)
+
+
+def inverse_transform(spec: str) -> str:
+    """The transform that undoes `spec` exactly; zoom, shift and gamma have none (they lose the
+    border or merge grey levels)."""
+    inverse = []
+    for part in reversed(split_transform(spec)):
+        if part not in _INVERSE:
+            raise KtError(f"target.transform: {part!r} in {spec!r} has no exact inverse")
+        inverse.append(_INVERSE[part])
+    return "+".join(inverse)
