@@ -47,7 +47,10 @@ def test_default_params_load_into_frozen_configs():
     ("source.eval_epsilon", 0.05, r"source\.eval_epsilon: must be <= 0.01"),
     ("source.layer_norm", "yes", r"source\.layer_norm: must be true or false"),
     ("memory.transitions", 1.5, r"memory\.transitions: must be an integer, got 1.5"),
-    ("target.transform", "rot45", r"target\.transform: must be one of identity, rot90"),
+    ("target.transform", "", r"target\.transform: must be a non-empty string"),
+    ("target.shift", [1], r"target\.shift: must be a list of 2 values, got \[1\]"),
+    ("target.shift", [1, 30], r"target\.shift: item 1: must be <= 20, got 30"),
+    ("target.zoom", 2.0, r"target\.zoom: must be <= 1.5"),
     ("device", "tpu", r"device: must be one of auto, cpu, cuda"),
     ("lambda_q", -1, r"lambda_q: must be >= 0.0"),
     ("source.pqn.typo", 3, r"source\.pqn\.typo: unknown key"),
@@ -150,6 +153,10 @@ def _valid(tp, meta, value) -> bool:
 
     if typing.get_origin(tp) is typing.Literal:
         return value in typing.get_args(tp) and type(value) is type(typing.get_args(tp)[0])
+    if typing.get_origin(tp) is tuple:
+        kinds = typing.get_args(tp)
+        return (isinstance(value, list) and len(value) == len(kinds)
+                and all(_valid(k, meta, v) for k, v in zip(kinds, value, strict=True)))
     if tp is bool:
         return isinstance(value, bool)
     if tp is str:
@@ -183,7 +190,7 @@ def test_property_every_key_accepts_exactly_its_valid_values(leaf, value):
         node = parsed
         for part in key.split("."):
             node = getattr(node, part)
-        assert node == value
+        assert node == (tuple(value) if isinstance(value, list) else value)
     else:
         with pytest.raises(ConfigError, match=f"params.yaml: {key.replace('.', '[.]')}: "):
             _parse(data)

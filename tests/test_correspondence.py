@@ -90,9 +90,9 @@ def test_angle_search_finds_the_inverse_of_an_unknown_quarter_turn(kind, lambdas
     """F predicts a fixed source-like image; the target sees it turned by rot90. Only the angle
     that undoes the turn makes L_M small, and the search finds it from the data alone (with a
     ResNet in front, scoring the rotation layer alone; the ResNet is back afterwards)."""
-    from ktrl.correspondence import search_angle
-    from ktrl.formats.frames.transforms import apply_transform
+    from ktrl.correspondence import search_start
     from ktrl.formats.frames.generators import rotation_of
+    from ktrl.formats.frames.transforms import apply_transform
 
     models, opts, pools, batch, q_net, f, weights, cfg = _setup(kind, lambdas)
     resnet = getattr(models.g_t, "resnet", None)
@@ -104,7 +104,7 @@ def test_angle_search_finds_the_inverse_of_an_unknown_quarter_turn(kind, lambdas
     def fixed_model(x, a):
         return template.expand(x.shape[0], -1, -1, -1)
 
-    losses = search_angle(models, FRAMES, batch, q_net, fixed_model, weights, 24, np.random.default_rng(0))
+    losses = search_start(models, FRAMES, batch, q_net, fixed_model, weights, 24, np.random.default_rng(0))
     assert len(losses) == 24
     found = rotation_of(models.g_t).degrees
     undo = rotation_of(models.g_t).__class__()

@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 import torch
 
-from ktrl.formats.frames.transforms import apply_transform
 from ktrl.formats.frames.generators import (
     FramewiseGenerator,
     PatchDiscriminator,
@@ -14,6 +13,7 @@ from ktrl.formats.frames.generators import (
     set_fp32_output,
     to_signed,
 )
+from ktrl.formats.frames.transforms import apply_transform
 
 
 def test_shapes_and_value_ranges():

@@ -52,7 +52,8 @@ def test_dihedral_matrix_says_where_each_pixel_comes_from(name):
 def test_the_eight_dihedral_elements_are_distinct_and_a_composition_is_one_of_them():
     images = {apply_transform(SMALL, n).tobytes() for n in DIHEDRAL}
     assert len(images) == 8
-    np.testing.assert_array_equal(apply_transform(SMALL, "rot90+hflip"), apply_transform(SMALL, "antitranspose"))
+    composed, mirror = apply_transform(SMALL, "rot90+hflip"), apply_transform(SMALL, "antitranspose")
+    np.testing.assert_array_equal(composed, mirror)
     m = FrameTransform("rot90+hflip").dihedral_matrix()
     assert m.tolist() == list(map(list, DIHEDRAL_MATRIX["antitranspose"]))
 

@@ -37,11 +37,15 @@ def test_params_refuse_a_transform_or_generator_of_the_other_format(tmp_path):
     vec = dataclasses.replace(p, env=CARTPOLE)
     with pytest.raises(ConfigError, match="target.transform: 'rot90' does not apply to vector states"):
         check_params(vec)
-    ok = dataclasses.replace(vec, target=TargetConfig("affine", 0))
+    ok = dataclasses.replace(vec, target=dataclasses.replace(p.target, transform="affine"))
     with pytest.raises(ConfigError, match="correspondence.generator: 'rotation' does not apply"):
         check_params(ok)
     with pytest.raises(ConfigError, match="target.transform: 'affine' does not apply to frames"):
-        check_params(dataclasses.replace(p, target=TargetConfig("affine", 0)))
+        check_params(dataclasses.replace(p, target=dataclasses.replace(p.target, transform="affine")))
+    with pytest.raises(ConfigError, match=r"target.transform: 'rot45' \(in 'rot90\+rot45'\) does not apply"):
+        check_params(dataclasses.replace(p, target=dataclasses.replace(p.target, transform="rot90+rot45")))
+    composed = dataclasses.replace(p.target, transform="rot90+invert")
+    assert check_params(dataclasses.replace(p, target=composed)).target.transform == "rot90+invert"
     path = tmp_path / "params.yaml"
     path.write_text(yaml.safe_dump(cartpole_params()))
     assert load_params(path).correspondence.generator == "linear"
@@ -65,9 +69,9 @@ def test_vector_memory_round_trip_records_the_map(tmp_path):
                  "policy": "uniform_random", "epsilon": 1.0, "seed": 0, "n_actions": 2,
                  **VECTORS.memory_attrs(envs)}
     write_memory(tmp_path / "t.zarr", data, attrs, 64)
-    back, got = read_memory(tmp_path / "t.zarr", expect=VECTORS.target_expect(TargetConfig("affine", 3)))
+    back, got = read_memory(tmp_path / "t.zarr", expect=VECTORS.target_expect(TargetConfig("affine", 3, 1.0, (0, 0), 1.0)))
     np.testing.assert_array_equal(back.obs, data.obs)
     assert got["obs_dim"] == 4
     assert VectorMap.from_attrs(got["target_map"]).matrix.tolist() == tmap.matrix.tolist()
     with pytest.raises(KtError, match="attribute 'map_seed' is 3, expected 4"):
-        read_memory(tmp_path / "t.zarr", expect=VECTORS.target_expect(TargetConfig("affine", 4)))
+        read_memory(tmp_path / "t.zarr", expect=VECTORS.target_expect(TargetConfig("affine", 4, 1.0, (0, 0), 1.0)))

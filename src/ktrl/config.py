@@ -266,8 +266,8 @@ def _check_value(tp: Any, value: Any, where: str, meta: dict[str, Any]) -> Any:
         kinds = typing.get_args(tp)
         if not isinstance(value, (list, tuple)) or len(value) != len(kinds):
             raise ConfigError(f"{where}: must be a list of {len(kinds)} values, got {value!r}")
-        return tuple(_check_value(k, v, f"{where}[{i}]", meta) for i, (k, v) in enumerate(zip(kinds, value,
-                                                                                          strict=True)))
+        return tuple(_check_value(k, v, f"{where}: item {i}", meta)
+                     for i, (k, v) in enumerate(zip(kinds, value, strict=True)))
     if origin in (typing.Union, types.UnionType):
         raise TypeError(f"unsupported config type at {where}")
     if tp is bool:

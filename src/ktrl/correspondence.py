@@ -20,7 +20,7 @@ from torch import nn
 
 from ktrl.checkpoint import Checkpointer, saved_on_interrupt
 from ktrl.config import CorrespondenceConfig, EnvConfig, Params, TargetConfig
-from ktrl.formats.base import StateFormat
+from ktrl.formats.base import SearchedLayer, StateFormat
 from ktrl.formats.registry import state_format
 from ktrl.gan_losses import (
     GanMode,
@@ -67,11 +67,13 @@ def make_models(cfg: CorrespondenceConfig, device: torch.device, fmt: StateForma
 
 
 def make_optimizers(models: Models, cfg: CorrespondenceConfig) -> tuple[torch.optim.Optimizer, ...]:
-    """Adam for the generators (angles with their own lr) and for the discriminators."""
+    """Adam for the generators (the searched layers' parameters with their own lr) and for the
+    discriminators."""
     angles, weights = [], []
     for g in models.generators():
-        for name, p in g.named_parameters():
-            (angles if name.endswith("angle") else weights).append(p)
+        searched = {id(m.searched) for m in g.modules() if isinstance(m, SearchedLayer)}
+        for p in g.parameters():
+            (angles if id(p) in searched else weights).append(p)
     groups = [{"params": weights, "lr": cfg.lr, "base_lr": cfg.lr}] if weights else []
     if angles:
         groups.append({"params": angles, "lr": cfg.rotation_lr, "base_lr": cfg.rotation_lr})
@@ -234,42 +236,46 @@ def evaluate_transfer(q_net: nn.Module, g_t: nn.Module, task: TargetTask, games:
     return scores
 
 
-def search_angle(models: Models, fmt: StateFormat, batch: Batch, q: PreciseQ, env_model: nn.Module,
+def search_start(models: Models, fmt: StateFormat, batch: Batch, q: PreciseQ, env_model: nn.Module,
                  loss: LossSettings, candidates: int, rng: np.random.Generator,
                  noise: torch.Generator | None = None) -> list[float]:
-    """Start the rotation layers where the RL terms are lowest, found from the data.
+    """Start the searched layers (angle, affine matrix, intensity map) where the RL terms are lowest,
+    found from the data.
 
-    The losses are not convex in the angle (L_M on Pong has local minima at 0 and at the wrong
-    quarter turn, and a basin of about +-15 degrees around the right one), so gradient descent
-    from any single start can stall. Each rotation layer is set in turn to `candidates` evenly
-    spaced angles with a random offset; the one where the weighted RL terms (everything but the
-    GAN, whose discriminators are untrained here) are lowest is kept: for G_T, L_M alone when
-    lambda_m > 0 (the other terms are cycles). With all RL weights 0 (the GAN baseline) nothing is
-    searched. Returns the weighted loss of each G_T candidate.
+    The losses are not convex in these parameters (L_M on Pong has local minima at 0 and at the
+    wrong quarter turn, and a basin of about +-15 degrees around the right one; a reflection is
+    out of reach of gradient steps), so gradient descent from any single start can stall. Each
+    searched layer is set in turn to the candidates of each stage of its search (the rotation:
+    `candidates` evenly spaced angles at a random offset); the one where the weighted RL terms
+    (everything but the GAN, whose discriminators are untrained here) are lowest is kept: for G_T,
+    L_M alone when lambda_m > 0 (the other terms are cycles). A generator of several searched
+    layers is searched twice over, each layer with the others at their best so far. With all RL
+    weights 0 (the GAN baseline) nothing is searched. Returns the weighted loss of each candidate
+    of G_T's first stage.
     """
     rl = {k: w for k, w in loss.weights.items() if k != "gan"}
     if candidates <= 1 or sum(rl.values()) == 0.0:
         return []
-    offset = float(rng.uniform(0.0, 360.0 / candidates))
-    angles = [math.radians(offset + k * 360.0 / candidates) for k in range(candidates)]
-    # The cycle terms (cyc, q, f) see only G_S∘G_T: any pair of inverse angles satisfies them, the
-    # pair at G_S's starting angle best, so G_T's angle is scored on L_M alone where it is weighted.
-    # G_S's angle, searched next with G_T's fixed, is scored on every RL term.
+    offset = float(rng.uniform(0.0, 1.0))
+    # The cycle terms (cyc, q, f) see only G_S∘G_T: any pair of inverse maps satisfies them, the
+    # pair at G_S's starting map best, so G_T is scored on L_M alone where it is weighted.
+    # G_S, searched next with G_T fixed, is scored on every RL term.
     scored = {"g_t": {"m": rl["m"]} if rl.get("m", 0.0) > 0.0 else rl, "g_s": rl}
     first: list[float] = []
-    with fmt.angle_search(models.generators()):
+    with fmt.searching(models.generators()), torch.no_grad():
         for name in ("g_t", "g_s"):
-            rot = fmt.angle_layer(getattr(models, name))
-            if rot is None:
-                continue
-            losses = []
-            with torch.no_grad():
-                for a in angles:
-                    rot.angle.data.fill_(a)
-                    terms, _ = generator_terms(models, batch, q, env_model, loss, noise)
-                    losses.append(float(sum(w * terms[k] for k, w in scored[name].items())))
-            rot.angle.data.fill_(angles[int(np.argmin(losses))])
-            first = first or losses
+            layers = fmt.search_layers(getattr(models, name))
+            for _ in range(2 if len(layers) > 1 else 1):
+                for layer in layers:
+                    for stage in layer.search_stages(offset, candidates):
+                        values = stage(layer.searched.detach().clone())
+                        losses = []
+                        for v in values:
+                            layer.searched.copy_(v)
+                            terms, _ = generator_terms(models, batch, q, env_model, loss, noise)
+                            losses.append(float(sum(w * terms[k] for k, w in scored[name].items())))
+                        layer.searched.copy_(values[int(np.argmin(losses))])
+                        first = first or losses
     return first
 
 
@@ -293,7 +299,7 @@ class LearnerState:
     eval_curve: list[dict[str, Any]] = field(default_factory=list)
     loss_curve: list[dict[str, Any]] = field(default_factory=list)
     strips: list[tuple[int, np.ndarray]] = field(default_factory=list)
-    search: list[float] = field(default_factory=list)  # the angle search's loss of each candidate
+    search: list[float] = field(default_factory=list)  # the search's loss of each first candidate
 
 
 def learn_correspondence(cfg: CorrespondenceConfig, loss: LossSettings, task: TargetTask, seed: int,
@@ -333,7 +339,7 @@ def learn_correspondence(cfg: CorrespondenceConfig, loss: LossSettings, task: Ta
         print(f"resuming from checkpoint at step {state.step}", file=sys.stderr)
     else:
         search = sample_batch(mem_s, mem_t, cfg.search_batch, rng, device)
-        state.search = search_angle(models, fmt, search, q, env_model, loss, cfg.angle_candidates, rng,
+        state.search = search_start(models, fmt, search, q, env_model, loss, cfg.angle_candidates, rng,
                                     noise)
     if progress:
         log.start_bar("learn_correspondence")

@@ -24,6 +24,21 @@ from ktrl.play import Transitions
 from ktrl.unit_range import to_unit
 
 
+class SearchedLayer:
+    """A generator layer of a few parameters (`searched`: one tensor) that the correspondence learner
+    starts at the best of some candidates scored on the data, then refines by gradient with
+    correspondence.rotation_lr. `search_stages(offset, count)` gives the stages of the search, in
+    order: each takes the current value and returns the candidates to score; `offset` in [0, 1) is
+    drawn once per search, `count` is correspondence.angle_candidates."""
+
+    @property
+    def searched(self) -> nn.Parameter:
+        raise NotImplementedError
+
+    def search_stages(self, offset: float, count: int) -> list[Callable[[torch.Tensor], list[torch.Tensor]]]:
+        raise NotImplementedError
+
+
 class ModelFiles(NamedTuple):
     """The file format of each model a format trains, and the class that file rebuilds."""
 
@@ -122,11 +137,15 @@ class StateFormat(ABC):
 
     def angle_layer(self, g: nn.Module) -> Any | None:
         """A generator's rotation layer (with `.angle` in radians and `.degrees`), if it has one:
-        the correspondence learner searches its starting angle from the data."""
+        its angle is logged as the learner runs."""
         return None
 
-    def angle_search(self, generators: list[nn.Module]) -> contextlib.AbstractContextManager[None]:
-        """Within: the generators as the angle search scores them."""
+    def search_layers(self, g: nn.Module) -> list[SearchedLayer]:
+        """A generator's searched layers, in the order the search visits them."""
+        return [m for m in g.modules() if isinstance(m, SearchedLayer)]
+
+    def searching(self, generators: list[nn.Module]) -> contextlib.AbstractContextManager[None]:
+        """Within: the generators as the search of their layers scores them."""
         return contextlib.nullcontext()
 
     def fp32_output(self, env_model: nn.Module) -> nn.Module:

@@ -36,12 +36,12 @@ from ktrl.correspondence import (
     generator_terms,
     make_models,
     sample_batch,
-    search_angle,
+    search_start,
 )
 from ktrl.errors import KtError
-from ktrl.formats.frames.transforms import apply_transform, inverse_transform
 from ktrl.formats.frames.format import FRAMES
 from ktrl.formats.frames.generators import set_fp32_output
+from ktrl.formats.frames.transforms import apply_transform, inverse_transform
 from ktrl.formats.registry import load_env_model, load_qnetwork, state_format
 from ktrl.memory import read_memory
 from ktrl.params import load_params
@@ -60,7 +60,7 @@ def term_gradients(params: Params, q_net: nn.Module, env_model: nn.Module, mem_s
     loss = LossSettings.of(params)
     models = make_models(cfg, device, FRAMES, mem_t.obs.shape[1:])
     q = PreciseQ(q_net)
-    search_angle(models, FRAMES, sample_batch(mem_s, mem_t, cfg.search_batch, rng, device), q, env_model,
+    search_start(models, FRAMES, sample_batch(mem_s, mem_t, cfg.search_batch, rng, device), q, env_model,
                  loss, cfg.angle_candidates, rng)
     params_g = [p for p in models.g_t.parameters()]
     sums: dict[str, float] = {}

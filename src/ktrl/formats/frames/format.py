@@ -18,9 +18,9 @@ from ktrl.formats.frames.generators import (
     PatchDiscriminator,
     build_generator,
     init_weights,
-    rotation_alone,
     rotation_of,
     set_fp32_output,
+    structured_alone,
 )
 from ktrl.formats.frames.networks import QNetwork
 from ktrl.formats.frames.transforms import TRANSFORMS, FrameTransform
@@ -85,8 +85,8 @@ class Frames(StateFormat):
     def angle_layer(self, g):
         return rotation_of(g)
 
-    def angle_search(self, generators):
-        return rotation_alone(generators)
+    def searching(self, generators):
+        return structured_alone(generators)
 
     def fp32_output(self, env_model):
         return set_fp32_output(env_model)

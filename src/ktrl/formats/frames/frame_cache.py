@@ -14,22 +14,16 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from ktrl.formats.frames.generators import FramewiseGenerator, ResnetRotationGenerator, RotationGenerator
 from ktrl.unit_range import to_unit
 
 
 def single_frame_map(g: torch.nn.Module) -> Callable[[torch.Tensor], torch.Tensor] | None:
     """The map of one frame, (N,1,H,W) -> (N,1,H,W), of a generator that maps every frame of a
-    stack alike and alone (frame-wise ResNet, rotation, frame-wise ResNet then rotation), so that
-    G(stack) is the stack of that map's frames; None for a generator that mixes the frames."""
-    if isinstance(g, FramewiseGenerator):
-        return g.frame
-    if isinstance(g, RotationGenerator):
-        return g
-    if isinstance(g, ResnetRotationGenerator) and isinstance(g.resnet, FramewiseGenerator):
-        frame, rotation = g.resnet.frame, g.rotation
-        return lambda x: rotation(frame(x))
-    return None
+    stack alike and alone (its `frame_map`: the frame-wise ResNet, the structured layers and chains
+    of those), so that G(stack) is the stack of that map's frames; None for a generator that mixes
+    the frames."""
+    frame_map = getattr(g, "frame_map", None)
+    return frame_map() if frame_map is not None else None
 
 
 class FrameCache:

@@ -1,7 +1,7 @@
 """Frame networks of the correspondence learner and the environment model, and their builder.
 
 All take and give frame stacks as float32 in [0, 1] (the value range shared with the Q-network):
-    RotationGenerator   (B,C,H,W) -> (B,C,H,W)   one learnable angle, a spatial-transformer layer
+    (structured.py)     (B,C,H,W) -> (B,C,H,W)   rotation, affine and intensity layers
     ResnetGenerator     (B,C,H,W) -> (B,C',H,W)  the CycleGAN ResNet generator, optionally fed a
                                                  one-hot action at one residual block (F_S)
     FramewiseGenerator  (B,C,H,W) -> (B,C,H,W)   one single-frame ResNet applied to each frame alike
@@ -18,48 +18,13 @@ real one is -0.318359: about 90% of a fake's pixels lay off the value set of rea
 from __future__ import annotations
 
 import contextlib
-import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-
-class RotationGenerator(nn.Module):
-    """Rotates every frame of a stack by one learnable angle about the frame's centre.
-
-    The angle starts at `init_degrees` (0 by default: the identity, no knowledge of the target).
-    While training, sampling is bilinear, so gradients reach the angle through the image; the area
-    rotated in from outside the frame is black. In eval mode (when the policy plays) sampling is
-    nearest-neighbour: bilinear sampling a quarter of a degree off blurs the 2-pixel ball, and
-    Q_S then lost whole games (measured: 16.1 over 10 games against 19.8 with nearest sampling,
-    at -89.75 degrees). Within about a quarter degree of a quarter turn, nearest sampling gives the
-    exact turned frame.
-    """
-
-    def __init__(self, init_degrees: float = 0.0):
-        super().__init__()
-        self.angle = nn.Parameter(torch.tensor(math.radians(init_degrees)))
-
-    @property
-    def degrees(self) -> float:
-        """The angle in (-180, 180]."""
-        d = math.degrees(float(self.angle.detach())) % 360.0
-        return d - 360.0 if d > 180.0 else d
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        # In fp32 whatever the autocast: affine_grid's matrix product would round the sampling
-        # grid to bf16, about 0.16 pixels at the frame's edge.
-        with torch.autocast(x.device.type, enabled=False):
-            x = x.float()
-            c, s = torch.cos(self.angle), torch.sin(self.angle)
-            zero = torch.zeros_like(c)
-            theta = torch.stack([torch.stack([c, -s, zero]), torch.stack([s, c, zero])])
-            theta = theta.float().expand(x.shape[0], 2, 3)
-            grid = F.affine_grid(theta, list(x.shape), align_corners=False)
-            mode = "bilinear" if self.training else "nearest"
-            return F.grid_sample(x, grid, mode=mode, padding_mode="zeros", align_corners=False)
+from ktrl.formats.frames.structured import AffineGenerator, Chain, IntensityGenerator, RotationGenerator
 
 
 def _norm(kind: str, c: int) -> nn.Module:
@@ -158,25 +123,45 @@ class FramewiseGenerator(nn.Module):
         self.frame = ResnetGenerator(1, 1, filters, blocks, norm, downsampling=downsampling,
                                      out_fp32=out_fp32)
 
+    def frame_map(self) -> Callable[[torch.Tensor], torch.Tensor]:
+        return self.frame
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         b, c, h, w = x.shape
         return self.frame(x.reshape(b * c, 1, h, w)).reshape(b, c, h, w)
 
 
-class ResnetRotationGenerator(nn.Module):
+def _resnet(channels: int, filters: int, blocks: int, norm: str, downsampling: int, framewise: bool,
+            out_fp32: bool) -> nn.Module:
+    return (FramewiseGenerator(filters, blocks, norm, downsampling, out_fp32) if framewise else
+            ResnetGenerator(channels, channels, filters, blocks, norm, downsampling=downsampling,
+                            out_fp32=out_fp32))
+
+
+class ResnetRotationGenerator(Chain):
     """A ResNet generator (frame-wise or not) followed by the rotation layer."""
 
     def __init__(self, channels: int = 4, filters: int = 16, blocks: int = 3, norm: str = "instance",
                  downsampling: int = 2, framewise: bool = False, out_fp32: bool = False):
-        super().__init__()
-        self.resnet: nn.Module = (
-            FramewiseGenerator(filters, blocks, norm, downsampling, out_fp32) if framewise else
-            ResnetGenerator(channels, channels, filters, blocks, norm, downsampling=downsampling,
-                            out_fp32=out_fp32))
-        self.rotation = RotationGenerator()
+        super().__init__(resnet=_resnet(channels, filters, blocks, norm, downsampling, framewise, out_fp32),
+                         rotation=RotationGenerator())
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.rotation(self.resnet(x))
+
+class ResnetAffineGenerator(Chain):
+    """A ResNet generator (frame-wise or not) followed by the affine layer: for what a structured
+    map alone cannot express, with the geometry left to the affine layer."""
+
+    def __init__(self, channels: int = 4, filters: int = 16, blocks: int = 3, norm: str = "instance",
+                 downsampling: int = 2, framewise: bool = False, out_fp32: bool = False):
+        super().__init__(resnet=_resnet(channels, filters, blocks, norm, downsampling, framewise, out_fp32),
+                         affine=AffineGenerator())
+
+
+class AffineIntensityGenerator(Chain):
+    """The intensity layer, then the affine layer (the grey levels are mapped where they are exact)."""
+
+    def __init__(self):
+        super().__init__(intensity=IntensityGenerator(), affine=AffineGenerator())
 
 
 class PatchDiscriminator(nn.Module):
@@ -230,45 +215,52 @@ def init_weights(module: nn.Module, std: float = 0.02) -> None:
             nn.init.zeros_(m.bias)
 
 
-GENERATORS = ("rotation", "resnet", "resnet_rotation")
+GENERATORS = ("rotation", "resnet", "resnet_rotation", "affine", "intensity", "affine+intensity",
+              "resnet+affine")
+STRUCTURED = ("rotation", "affine", "intensity", "affine+intensity")  # no ResNet in them
 
 
 def build_generator(kind: str, filters: int, blocks: int, downsampling: int = 2,
                     framewise: bool = False) -> nn.Module:
     """A frame generator of `kind`; nothing in it is set from the target transform. A ResNet's
     last layer runs in fp32 (see above)."""
+    g: nn.Module
     if kind == "rotation":
-        g: nn.Module = RotationGenerator()
+        g = RotationGenerator()
+    elif kind == "affine":
+        g = AffineGenerator()
+    elif kind == "intensity":
+        g = IntensityGenerator()
+    elif kind == "affine+intensity":
+        g = AffineIntensityGenerator()
     elif kind == "resnet":
         g = (FramewiseGenerator(filters, blocks, downsampling=downsampling, out_fp32=True) if framewise
              else ResnetGenerator(4, 4, filters, blocks, downsampling=downsampling, out_fp32=True))
         init_weights(g)
-    elif kind == "resnet_rotation":
-        g = ResnetRotationGenerator(4, filters, blocks, downsampling=downsampling, framewise=framewise,
-                                    out_fp32=True)
+    elif kind in ("resnet_rotation", "resnet+affine"):
+        cls = ResnetRotationGenerator if kind == "resnet_rotation" else ResnetAffineGenerator
+        g = cls(4, filters, blocks, downsampling=downsampling, framewise=framewise, out_fp32=True)
         init_weights(g.resnet)
     else:
         raise ValueError(f"unknown frame generator {kind!r}")
     g.arch = {"kind": kind, "filters": filters, "blocks": blocks}
-    if kind != "rotation":
+    if kind not in STRUCTURED:
         g.arch.update(downsampling=downsampling, framewise=framewise)
     return g
 
 
 def rotation_of(g: nn.Module) -> RotationGenerator | None:
     """The rotation layer of a generator, if it has one."""
-    if isinstance(g, RotationGenerator):
-        return g
-    return getattr(g, "rotation", None)
+    return next((m for m in g.modules() if isinstance(m, RotationGenerator)), None)
 
 
 @contextlib.contextmanager
-def rotation_alone(generators: list[nn.Module]) -> Iterator[None]:
-    """Within: a ResNet-then-rotation generator is its rotation layer alone (its ResNet part
-    skipped), so that the angle search scores angles, not what an untrained ResNet makes of the
-    frames. Measured on rot90 (frame-wise ResNet, 32 transitions): scored through the untrained
-    ResNet the search chose 18.9 degrees, next to the local minimum at 0."""
-    parts = [(g, g.resnet) for g in generators if isinstance(g, ResnetRotationGenerator)]
+def structured_alone(generators: list[nn.Module]) -> Iterator[None]:
+    """Within: a ResNet-then-structured generator is its structured layer alone (its ResNet part
+    skipped), so that the search scores the structured layer's candidates, not what an untrained
+    ResNet makes of the frames. Measured on rot90 (frame-wise ResNet, 32 transitions): scored
+    through the untrained ResNet the angle search chose 18.9 degrees, next to the local minimum at 0."""
+    parts = [(g, g.resnet) for g in generators if isinstance(g, Chain) and hasattr(g, "resnet")]
     try:
         for g, _ in parts:
             g.resnet = nn.Identity()
