@@ -158,3 +158,51 @@ def test_every_option_gives_finite_terms_and_leaves_q_s_and_f_s_frozen(options, 
         for k, v in module.state_dict().items():
             torch.testing.assert_close(v, before[k])
     assert any(not torch.equal(v, g_before[k]) for k, v in models.g_t.state_dict().items())
+
+
+def _pong_like_template() -> np.ndarray:
+    """(1,4,84,84) uint8: a grey field with bars, paddles and a ball at four grey levels, nowhere
+    symmetric, so that every dihedral element moves it."""
+    t = np.full((1, 4, 84, 84), 87, np.uint8)
+    t[..., 0:6, :] = 236  # a top bar
+    t[..., 20:36, 70:74] = 147  # a paddle on the right
+    t[..., 50:62, 8:12] = 213  # another on the left, lower
+    t[..., 40:42, 30:32] = 236  # the ball
+    t[..., 70:80, 50:66] = 30  # a dark patch at the bottom right
+    return t
+
+
+@pytest.mark.parametrize(("kind", "spec", "kw"), [
+    ("affine", "hflip", {}), ("affine", "transpose", {}), ("affine", "zoom", {"zoom": 1.2}),
+    ("intensity", "gamma", {"gamma": 2.0}), ("intensity", "invert", {}),
+    ("affine+intensity", "rot90+invert", {}),
+])
+def test_search_undoes_a_known_change_of_synthetic_frames(kind, spec, kw):
+    """F predicts a fixed source-like frame; the target sees it through a transform. The search
+    finds the map that undoes it from the data alone: the mirror exactly (nearest sampling), the
+    zoom's scale, the gamma's and the inversion's curve."""
+    from ktrl.correspondence import search_start
+    from ktrl.formats.frames.transforms import FrameTransform
+    from ktrl.unit_range import to_unit
+
+    models, opts, pools, batch, q_net, f, weights, cfg = _setup(kind, {"cyc": 0.0, "q": 0.0, "m": 1.0})
+    template_u8 = _pong_like_template()
+    template = to_unit(torch.from_numpy(template_u8))
+    target = to_unit(torch.from_numpy(FrameTransform(spec, **kw)(template_u8)))
+    batch = batch._replace(real_t=target.expand(4, -1, -1, -1), next_t=target.expand(4, -1, -1, -1))
+
+    def fixed_model(x, a):
+        return template.expand(x.shape[0], -1, -1, -1)
+
+    search_start(models, FRAMES, batch, q_net, fixed_model, weights, 24, np.random.default_rng(0))
+    g = models.g_t.eval()
+    with torch.no_grad():
+        undone = g(target)
+    if spec == "zoom":  # the border is lost: the centre comes back, and the scale is found
+        theta = g.theta.detach()
+        assert theta[0, 0] == pytest.approx(1.2) and theta[1, 1] == pytest.approx(1.2)
+        assert float((undone - template)[..., 12:72, 12:72].abs().mean()) < 0.02
+    elif spec == "gamma":  # grey levels rounded by the target: back within a level or two
+        assert float((undone - template).abs().max()) < 0.03
+    else:
+        torch.testing.assert_close(undone, template, atol=1e-6, rtol=0)

@@ -69,9 +69,11 @@ def test_vector_memory_round_trip_records_the_map(tmp_path):
                  "policy": "uniform_random", "epsilon": 1.0, "seed": 0, "n_actions": 2,
                  **VECTORS.memory_attrs(envs)}
     write_memory(tmp_path / "t.zarr", data, attrs, 64)
-    back, got = read_memory(tmp_path / "t.zarr", expect=VECTORS.target_expect(TargetConfig("affine", 3, 1.0, (0, 0), 1.0)))
+    target = TargetConfig("affine", 3, 1.0, (0, 0), 1.0)
+    back, got = read_memory(tmp_path / "t.zarr", expect=VECTORS.target_expect(target))
     np.testing.assert_array_equal(back.obs, data.obs)
     assert got["obs_dim"] == 4
     assert VectorMap.from_attrs(got["target_map"]).matrix.tolist() == tmap.matrix.tolist()
     with pytest.raises(KtError, match="attribute 'map_seed' is 3, expected 4"):
-        read_memory(tmp_path / "t.zarr", expect=VECTORS.target_expect(TargetConfig("affine", 4, 1.0, (0, 0), 1.0)))
+        other = dataclasses.replace(target, map_seed=4)
+        read_memory(tmp_path / "t.zarr", expect=VECTORS.target_expect(other))

@@ -11,7 +11,7 @@ from ktrl.formats.base import ModelFiles, PictureLayout, StateFormat
 from ktrl.formats.frames.env_model import FORMAT as ENV_MODEL_FORMAT
 from ktrl.formats.frames.env_model import EnvModel, train_env_model
 from ktrl.formats.frames.envs import AtariEnvs, ale_games, ale_name
-from ktrl.formats.frames.figures import frames_strip
+from ktrl.formats.frames.figures import frames_strip, structured_metrics
 from ktrl.formats.frames.frame_cache import FrameCache, single_frame_map
 from ktrl.formats.frames.generators import (
     GENERATORS,
@@ -123,6 +123,13 @@ class Frames(StateFormat):
         if isinstance(frame, torch.Tensor):
             return (frame.float().clamp(0, 1) * 255).round().byte().cpu().numpy()
         return np.asarray(frame)
+
+    def mapping_metrics(self, g_t, mem_t, attrs_t, device):
+        """The learned affine matrix and grey-level map, if G_T has them; and, where the target
+        transform has an exact inverse, how far G_T of target frames is from that inverse (grey
+        levels, 0-255). The truth is read from M_T's attributes for these figures only."""
+        return structured_metrics(g_t, mem_t.obs[np.linspace(0, len(mem_t.action) - 1, 64).astype(int)],
+                                  attrs_t.get("transform"), device)
 
     def mapping_picture(self, mem_t, attrs_t, device):
         frames = to_unit(torch.from_numpy(mem_t.obs[np.linspace(0, len(mem_t.action) - 1, 4).astype(int)]))
