@@ -262,18 +262,27 @@ def search_start(models: Models, fmt: StateFormat, batch: Batch, q: PreciseQ, en
     # G_S, searched next with G_T fixed, is scored on every RL term.
     scored = {"g_t": {"m": rl["m"]} if rl.get("m", 0.0) > 0.0 else rl, "g_s": rl}
     first: list[float] = []
+
+    def score(weights: dict[str, float]) -> float:
+        if set(weights) == {"m"}:  # L_M alone: G_T's two passes and F_S, nothing else
+            m = model_loss(env_model, models.g_t(batch.real_t), batch.action_t, models.g_t(batch.next_t))
+            return float(weights["m"] * m)
+        terms, _ = generator_terms(models, batch, q, env_model, loss, noise)
+        return float(sum(w * terms[k] for k, w in weights.items()))
+
     with fmt.searching(models.generators()), torch.no_grad():
         for name in ("g_t", "g_s"):
             layers = fmt.search_layers(getattr(models, name))
+            # L_M does not see G_S: scored on it alone, every G_S candidate ties and the first is kept.
+            ties = name == "g_s" and set(scored[name]) == {"m"}
             for _ in range(2 if len(layers) > 1 else 1):
                 for layer in layers:
                     for stage in layer.search_stages(offset, candidates):
                         values = stage(layer.searched.detach().clone())
                         losses = []
-                        for v in values:
+                        for v in values if not ties else values[:1]:
                             layer.searched.copy_(v)
-                            terms, _ = generator_terms(models, batch, q, env_model, loss, noise)
-                            losses.append(float(sum(w * terms[k] for k, w in scored[name].items())))
+                            losses.append(score(scored[name]))
                         layer.searched.copy_(values[int(np.argmin(losses))])
                         first = first or losses
     return first
