@@ -67,6 +67,7 @@ stages:
       - src/ktrl/unit_range.py
       - src/ktrl/envs.py
       - src/ktrl/formats/frames/envs.py
+      - src/ktrl/formats/frames/transforms.py
       - src/ktrl/formats/base.py
       - src/ktrl/formats/registry.py
       - src/ktrl/formats/frames/format.py
@@ -100,6 +101,7 @@ stages:
       - src/ktrl/memory.py
       - src/ktrl/envs.py
       - src/ktrl/formats/frames/envs.py
+      - src/ktrl/formats/frames/transforms.py
       - src/ktrl/formats/base.py
       - src/ktrl/formats/registry.py
       - src/ktrl/formats/frames/format.py
@@ -130,6 +132,7 @@ stages:
       - src/ktrl/memory.py
       - src/ktrl/envs.py
       - src/ktrl/formats/frames/envs.py
+      - src/ktrl/formats/frames/transforms.py
       - src/ktrl/formats/base.py
       - src/ktrl/formats/registry.py
       - src/ktrl/formats/frames/format.py
@@ -161,6 +164,7 @@ stages:
       - src/ktrl/formats/frames/env_model.py
       - src/ktrl/env_model_fit.py
       - src/ktrl/formats/frames/generators.py
+      - src/ktrl/formats/frames/structured.py
       - src/ktrl/unit_range.py
       - src/ktrl/memory.py
       - src/ktrl/formats/base.py
@@ -202,6 +206,7 @@ stages:
       - src/ktrl/formats/frames/figures.py
       - src/ktrl/gan_losses.py
       - src/ktrl/formats/frames/generators.py
+      - src/ktrl/formats/frames/structured.py
       - src/ktrl/formats/frames/frame_cache.py
       - src/ktrl/image_pool.py
       - src/ktrl/formats/frames/env_model.py
@@ -210,6 +215,7 @@ stages:
       - src/ktrl/unit_range.py
       - src/ktrl/envs.py
       - src/ktrl/formats/frames/envs.py
+      - src/ktrl/formats/frames/transforms.py
       - src/ktrl/play.py
       - src/ktrl/formats/base.py
       - src/ktrl/formats/registry.py
@@ -256,11 +262,13 @@ stages:
       - src/ktrl/correspondence.py
       - src/ktrl/formats/frames/figures.py
       - src/ktrl/formats/frames/generators.py
+      - src/ktrl/formats/frames/structured.py
       - src/ktrl/formats/frames/frame_cache.py
       - src/ktrl/formats/frames/networks.py
       - src/ktrl/unit_range.py
       - src/ktrl/envs.py
       - src/ktrl/formats/frames/envs.py
+      - src/ktrl/formats/frames/transforms.py
       - src/ktrl/play.py
       - src/ktrl/formats/base.py
       - src/ktrl/formats/registry.py
@@ -299,6 +307,7 @@ stages:
       - src/ktrl/unit_range.py
       - src/ktrl/envs.py
       - src/ktrl/formats/frames/envs.py
+      - src/ktrl/formats/frames/transforms.py
       - src/ktrl/formats/base.py
       - src/ktrl/formats/registry.py
       - src/ktrl/formats/frames/format.py
@@ -307,6 +316,7 @@ stages:
       - src/ktrl/formats/vectors/networks.py
       - src/ktrl/progress.py
       - src/ktrl/formats/frames/generators.py
+      - src/ktrl/formats/frames/structured.py
       - src/ktrl/formats/frames/frame_cache.py
       - models/q_source.pt
       - models/g_target.pt
@@ -348,6 +358,7 @@ stages:
       - src/ktrl/unit_range.py
       - src/ktrl/envs.py
       - src/ktrl/formats/frames/envs.py
+      - src/ktrl/formats/frames/transforms.py
       - src/ktrl/formats/base.py
       - src/ktrl/formats/registry.py
       - src/ktrl/formats/frames/format.py
@@ -393,6 +404,7 @@ stages:
       - src/ktrl/unit_range.py
       - src/ktrl/envs.py
       - src/ktrl/formats/frames/envs.py
+      - src/ktrl/formats/frames/transforms.py
       - src/ktrl/formats/base.py
       - src/ktrl/formats/registry.py
       - src/ktrl/formats/frames/format.py
@@ -450,6 +462,7 @@ stages:
       - src/ktrl/formats/registry.py
       - src/ktrl/formats/frames/format.py
       - src/ktrl/formats/frames/generators.py
+      - src/ktrl/formats/frames/structured.py
       - src/ktrl/formats/frames/frame_cache.py
       - src/ktrl/images.py
       - models/q_source.pt
