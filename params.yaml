@@ -80,7 +80,8 @@ env_model:
   bf16: false          # true: bf16 autocast, which pays on a GPU or a CPU with amx_bf16 or avx512_bf16
 
 correspondence:
-  generator: rotation   # frames: rotation | resnet | resnet_rotation; vector states: linear | mlp
+  generator: rotation   # frames: rotation | affine | intensity | affine+intensity | resnet
+                        #   | resnet_rotation | resnet+affine; vector states: linear | mlp
   filters: 16
   blocks: 3
   downsampling: 2       # stride-2 layers of the ResNet generator (CycleGAN's 2)

@@ -151,9 +151,11 @@ class EnvModelConfig:
 class CorrespondenceConfig:
     """Stage learn_correspondence: G_S, G_T, D_S, D_T of the RL-specific CycleGAN."""
 
-    generator: Literal["rotation", "resnet", "resnet_rotation", "linear", "mlp"] = field(
-        "frames: rotation (one learnable angle), resnet (the CycleGAN ResNet), resnet_rotation "
-        "(both); vector states: linear (one affine map), mlp (two hidden layers)")
+    generator: str = field(
+        "frames: rotation (one learnable angle), affine (a 2x3 matrix), intensity (a map of grey "
+        "levels), affine+intensity, resnet (the CycleGAN ResNet), resnet_rotation and resnet+affine "
+        "(the ResNet, then the rotation or affine layer); vector states: linear (one affine map), mlp "
+        "(two hidden layers)")
     filters: int = field("ResNet generator filters (the paper: 64)", ge=1)
     blocks: int = field("ResNet generator residual blocks (the paper: 9)", ge=1)
     downsampling: int = field("ResNet generator stride-2 layers before its blocks (CycleGAN and the "
