@@ -463,6 +463,8 @@ stages:
       - src/ktrl/formats/frames/format.py
       - src/ktrl/formats/frames/generators.py
       - src/ktrl/formats/frames/structured.py
+      - src/ktrl/formats/frames/figures.py
+      - src/ktrl/formats/frames/transforms.py
       - src/ktrl/formats/frames/frame_cache.py
       - src/ktrl/images.py
       - models/q_source.pt

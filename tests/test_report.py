@@ -36,6 +36,15 @@ def test_report_renders_figures_and_the_readme_table(tmp_path, monkeypatch):
                                    "target.transform": "identity", "correspondence.generator": "resnet"},
         "correspondence": {"best_eval_reward": 19.0, "best_step": 800}, "evaluate": None,
         "eval_curve": [{"step": "400", "eval_reward": "5.0"}, {"step": "800", "eval_reward": "19.0"}]}))
+    _write(m / "experiments/affine+intensity.json", json.dumps({
+        "name": "affine+intensity", "params": {"lambda_cyc": 0, "lambda_q": 0, "lambda_m": 10,
+                                               "target.transform": "rot90+invert",
+                                               "correspondence.generator": "affine+intensity"},
+        "correspondence": {"best_eval_reward": 19.0, "best_step": 200,
+                           "affine_theta": [[0.0, -1.0, 0.01], [1.0, 0.0, 0.0]],
+                           "affine_pixel_map_error": 0.2,
+                           "intensity_levels": {"87": 168.0, "236": 19.0}},
+        "evaluate": None, "eval_curve": [{"step": "200", "eval_reward": "19.0"}]}))
     _write(m / "experiments/cartpole.json", json.dumps({
         "name": "cartpole", "params": {"env.game": "CartPole-v1", "lambda_cyc": 0, "lambda_q": 0,
                                        "lambda_m": 100, "target.transform": "signed_permutation",
@@ -51,11 +60,12 @@ def test_report_renders_figures_and_the_readme_table(tmp_path, monkeypatch):
                             (("transfer", "500"), ("naive", "30"), ("scratch", "25"))}}))
     report.main([])
     for name in ("finetune_curves.png", "correspondence_eval.png", "source_curve.png",
-                 "cartpole_correspondence_eval.png", "cartpole_finetune_curves.png"):
+                 "cartpole_correspondence_eval.png", "cartpole_finetune_curves.png",
+                 "affine_intensity_structured.png"):
         with Image.open(m / "figures" / "report" / name) as im:
             assert im.size[0] > 400 and im.size[1] > 200
     ablation = (m / "ablation.md").read_text().splitlines()
-    assert len(ablation) == 3 and ablation[2].startswith("| exp1 | identity | resnet | 1, 1, 1 | ")
+    assert len(ablation) == 4 and ablation[3].startswith("| exp1 | identity | resnet | 1, 1, 1 | ")
     readme = (tmp_path / "README.md").read_text()
     assert "STALE" not in readme and readme.endswith("tail\n")
     table = readme.split(report.START)[1].split(report.END)[0]

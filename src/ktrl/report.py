@@ -29,7 +29,9 @@ from typing import Any
 
 import yaml
 
+from ktrl.config import TargetConfig
 from ktrl.errors import KtError
+from ktrl.formats.registry import game_format
 from ktrl.io import atomic_path, write_json
 
 METRICS = Path("metrics")
@@ -342,6 +344,7 @@ def render_figures(rows: list[dict[str, Any]]) -> list[Path]:
         ax.legend(fontsize=7, loc="best")
         out.append(_save(fig, "correspondence_eval.png"))
         plt.close(fig)
+    out += structured_figures(plt, frame_rows)
     source = read_csv(METRICS / "plots/source_curve.csv")
     if source:
         fig, ax = plt.subplots(figsize=(7, 3.5))
@@ -352,6 +355,31 @@ def render_figures(rows: list[dict[str, Any]]) -> list[Path]:
         out.append(_save(fig, "source_curve.png"))
         plt.close(fig)
     return out
+
+
+def structured_figures(plt, rows: list[dict[str, Any]]) -> list[Path]:
+    """<name>_structured.png for each row whose G_T has structured layers (an affine matrix, a
+    grey-level map): learned beside what undoes the target exactly. The target's parameters are
+    the row's, else params.yaml's (an experiment records only the params it changed)."""
+    base = {"transform": "identity", "map_seed": 0, "zoom": 1.0, "shift": (0, 0), "gamma": 1.0,
+            **(yaml.safe_load(Path("params.yaml").read_text()).get("target") or {})}
+    out = []
+    for r in rows:
+        p = r["params"]
+        values = {**base, **{k.split(".", 1)[1]: v for k, v in p.items() if k.startswith("target.")}}
+        target = TargetConfig(**{**values, "shift": tuple(values["shift"])})
+        fmt = game_format(str(p.get("env.game") or "pong"))
+        fig = fmt.mapping_figure(plt, r.get("correspondence") or {}, target,
+                                 f"{r['name']}: {p.get('correspondence.generator')} G_T on "
+                                 f"{p.get('target.transform')} Pong")
+        if fig is not None:
+            out.append(_save(fig, f"{_file_name(r['name'])}_structured.png"))
+            plt.close(fig)
+    return out
+
+
+def _file_name(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
 
 
 def write_readme_table(text: str, readme: Path = README) -> None:

@@ -190,6 +190,12 @@ class StateFormat(ABC):
         """One state as a uint8 picture (H,W), where `pictured`."""
         raise NotImplementedError(f"{self.kind_words} are not pictures")
 
+    def mapping_figure(self, plt: Any, metrics: dict[str, Any], target: TargetConfig,
+                       title: str) -> Any | None:
+        """A matplotlib figure of what G_T learned (from its correspondence.json `metrics`) beside
+        what would undo `target` exactly, or None (the report draws it)."""
+        return None
+
     def mapping_metrics(self, g_t: nn.Module, mem_t: Transitions, attrs_t: dict[str, Any],
                         device: torch.device) -> dict[str, Any]:
         """Figures of the learned G_T for correspondence.json beyond the rewards and losses."""

@@ -11,7 +11,7 @@ from ktrl.formats.base import ModelFiles, PictureLayout, StateFormat
 from ktrl.formats.frames.env_model import FORMAT as ENV_MODEL_FORMAT
 from ktrl.formats.frames.env_model import EnvModel, train_env_model
 from ktrl.formats.frames.envs import AtariEnvs, ale_games, ale_name
-from ktrl.formats.frames.figures import frames_strip, structured_metrics
+from ktrl.formats.frames.figures import frames_strip, structured_figure, structured_metrics
 from ktrl.formats.frames.frame_cache import FrameCache, single_frame_map
 from ktrl.formats.frames.generators import (
     GENERATORS,
@@ -130,6 +130,9 @@ class Frames(StateFormat):
         levels, 0-255). The truth is read from M_T's attributes for these figures only."""
         return structured_metrics(g_t, mem_t.obs[np.linspace(0, len(mem_t.action) - 1, 64).astype(int)],
                                   attrs_t.get("transform"), device)
+
+    def mapping_figure(self, plt, metrics, target, title):
+        return structured_figure(plt, metrics, FrameTransform.of(target), title)
 
     def mapping_picture(self, mem_t, attrs_t, device):
         frames = to_unit(torch.from_numpy(mem_t.obs[np.linspace(0, len(mem_t.action) - 1, 4).astype(int)]))

@@ -201,3 +201,36 @@ def inverse_transform(spec: str) -> str:
             raise KtError(f"target.transform: {part!r} in {spec!r} has no exact inverse")
         inverse.append(_INVERSE[part])
     return "+".join(inverse)
+
+
+def geometric_inverse(t: FrameTransform, height: int = 84, width: int = 84) -> np.ndarray:
+    """The 2x3 matrix, in affine_grid's convention (an output pixel's (x, y), the frame spanning
+    [-1, 1], read at theta (x, y, 1)), of the map that undoes the geometric parts of `t`: what an
+    affine G_T would be if it undid them exactly. (zoom and shift lose the border: the matrix
+    still says where every pixel inside the frame comes from.)"""
+    swap = np.array([[0, 1], [1, 0]])
+    forward = np.eye(3)  # target(p) = source(forward p), composed part by part
+    for part in t.parts:
+        step = np.eye(3)
+        if part in DIHEDRAL_MATRIX:
+            step[:2, :2] = swap @ np.array(DIHEDRAL_MATRIX[part]) @ swap
+        elif part == "zoom":
+            step[0, 0] = round(width / t.zoom) / width
+            step[1, 1] = round(height / t.zoom) / height
+        elif part == "shift":
+            step[:2, 2] = [-2.0 * t.shift[0] / width, -2.0 * t.shift[1] / height]
+        forward = forward @ step
+    return np.linalg.inv(forward)[:2]
+
+
+def intensity_inverse(t: FrameTransform, levels: np.ndarray) -> np.ndarray:
+    """For each grey level of a target frame, the mean source level that the appearance parts of
+    `t` take to it (NaN where none does): what an intensity G_T would be if it undid them."""
+    source = np.arange(256)
+    image = t.intensity_curve(source.astype(np.uint8)).astype(int)
+    out = np.full(len(levels), np.nan)
+    for i, level in enumerate(levels):
+        hits = source[image == int(level)]
+        if len(hits):
+            out[i] = hits.mean()
+    return out
