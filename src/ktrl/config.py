@@ -183,15 +183,17 @@ class CorrespondenceConfig:
     steps: int = field("generator updates (one discriminator update each)", ge=1)
     batch_size: int = field("transitions per memory per update", ge=1)
     lr: float = field("Adam learning rate of the networks", gt=0.0)
-    rotation_lr: float = field("Adam learning rate of rotation angles (radians)", gt=0.0)
+    rotation_lr: float = field("Adam learning rate of the searched layers: the rotation angle (radians), "
+                               "the affine matrix, the grey-level map", gt=0.0)
     beta1: float = field("Adam beta1", ge=0.0, lt=1.0)
     beta2: float = field("Adam beta2", ge=0.0, lt=1.0)
     decay_fraction: float = field("final share of steps over which lr decays linearly to 0",
                                   ge=0.0, le=1.0)
     pool_size: int = field("image pool size (0: none)", ge=0)
-    angle_candidates: int = field("evenly spaced start angles tried on the RL terms (<= 1: start at 0)",
-                                  ge=0)
-    search_batch: int = field("transitions per memory that the angle search is scored on", ge=1)
+    angle_candidates: int = field("evenly spaced start angles tried on the RL terms (<= 1: no search; "
+                                  "every searched layer starts at the identity)", ge=0)
+    search_batch: int = field("transitions per memory that the search of the searched layers is scored on",
+                              ge=1)
     eval_every: int = field("updates between evaluations of Q_S(G_T(s)) on the target", ge=1)
     eval_games: int = field("games per evaluation", ge=1)
     eval_envs: int = field("environments that play them in parallel", ge=1)
