@@ -109,6 +109,8 @@ correspondence:
   angle_candidates: 24  # a start every 15 degrees, at a random offset
   search_batch: 128
   eval_every: 200
+  eval_at_start: false  # true: also evaluate G_T right after the search (update 0); a structured
+                        #   generator's search can find the exact map that gradient steps then leave
   eval_games: 5
   eval_envs: 5
   log_every: 25
@@ -125,6 +127,7 @@ finetune:
   eps_start: 0.01       # transfer and naive start from a policy; scratch explores from 1.0
   lr_scale: 1.0         # transfer and naive: the source's learning rate times this
   threshold: -5.0       # mean score of the last 20 games: 16 points or more against the 21 of the opponent
+  stop_after_games: 0   # N > 0: an arm stops once that mean has held the threshold for N games in a row
   curve_every: 10000
   checkpoint_seconds: 60
 

@@ -46,6 +46,7 @@ def main(argv: list[str] | None = None) -> None:
     result = finetune(params, args.arm, seed, rngs, device, ckpt, q_net, g_t)
     curve = [p for p in result.log.curve if p["games"] > 0]
     metrics = {"arm": args.arm, "env_steps": result.log.steps, "games": result.log.games,
+               "stopped_early": result.log.steps < params.finetune.total_steps,
                "final_window_reward": curve[-1]["reward"] if curve else None,
                "wall_seconds": round(result.log.seconds, 1),
                "input": "G_T(s)" if args.arm == "transfer" else "s"}

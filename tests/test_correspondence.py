@@ -206,3 +206,26 @@ def test_search_undoes_a_known_change_of_synthetic_frames(kind, spec, kw):
         assert float((undone - template).abs().max()) < 0.03
     else:
         torch.testing.assert_close(undone, template, atol=1e-6, rtol=0)
+
+
+def test_eval_at_start_scores_the_searched_generator_before_any_update(tmp_path):
+    """With eval_at_start, update 0 (the search's result) is evaluated and can be the G_T kept."""
+    from ktrl.checkpoint import Checkpointer
+    from ktrl.correspondence import TargetTask, learn_correspondence
+    from ktrl.runtime import make_rngs
+
+    params = parse(Params, tiny_params(), "params.yaml: ")
+    cfg = dataclasses.replace(params.correspondence, generator="affine", steps=2, eval_every=2, eval_games=1,
+                              eval_envs=1, eval_at_start=True, bf16=False)
+    rng = np.random.default_rng(0)
+    obs = rng.integers(0, 256, (8, 4, 84, 84), dtype=np.uint8)
+    mem = Transitions(obs, rng.integers(0, 6, 8), np.zeros(8, np.float32), np.roll(obs, 1, 0),
+                      np.zeros(8, bool), np.zeros(8, bool))
+    q_net = QNetwork(6, 0.25, True)
+    f = EnvModel(6, 4, 2)
+    f.reset_parameters()
+    ckpt = Checkpointer("c", {}, root=tmp_path)
+    out = learn_correspondence(cfg, LossSettings.of(params), TargetTask.of(params), 0, make_rngs(0), q_net, f,
+                               mem, mem, torch.device("cpu"), ckpt, progress=False)
+    assert [e["step"] for e in out.eval_curve] == [0, 2] and [s for s, _ in out.strips] == [0, 2]
+    assert out.metrics["best_step"] in (0, 2) and "affine_theta" in out.metrics

@@ -49,3 +49,18 @@ def test_learning_log_reports_reward_and_extras_in_its_lines(capsys):
     assert "\r" not in err
     assert err.splitlines()[-1].startswith("stage: 50/50 step (100%)")
     assert "reward=2.0" in err and "games=2" in err and "loss=0.25" in err
+
+
+def test_held_counts_games_in_a_row_with_a_full_window_at_the_score_and_survives_a_checkpoint():
+    log = LearningLog(100, 10, window=3, hold=5.0)
+    log.add_games([9, 9])  # no full window yet
+    assert log.held == 0
+    log.add_games([9, 0])  # means 9, then 6: held twice
+    assert log.held == 2
+    log.add_games([0])  # mean 3: the run is broken
+    assert log.held == 0
+    log.add_games([20, 20])  # means 6.7, 13.3
+    back = LearningLog(100, 10, window=3, hold=5.0)
+    back.restore(log.state())
+    assert back.held == log.held == 2
+    assert LearningLog(100, 10).held == 0  # without hold nothing is counted

@@ -32,3 +32,26 @@ def test_same_seed_same_weights(tmp_path, train):
         ckpt = Checkpointer("t", {"run": i}, root=tmp_path)
         nets.append(train(params.source, params.env, 0, rngs, torch.device("cpu"), ckpt, progress=False).net)
     torch.testing.assert_close(_weights(nets[0]), _weights(nets[1]), rtol=0, atol=0)
+
+
+def test_a_run_stops_once_its_window_has_held_the_threshold(tmp_path):
+    """CartPole games end within steps: with a threshold every game meets, a run stops 5 games
+    after its first full window of 20, long before its budget, at the same step for the same seed
+    (PQN; DQN checks the same rule between its chunks, on frames only)."""
+    train = train_pqn
+    from ktrl.presets import PRESETS, apply
+    from ktrl.training import EarlyStop
+
+    data = apply(tiny_params(), PRESETS["cartpole"])
+    data["source"].update(algo="pqn", total_steps=20_000)
+    data["source"]["pqn"].update(num_envs=4, rollout_steps=8)
+    params = parse(Params, data, "params.yaml: ")
+    steps = []
+    for i in range(2):
+        rngs = seed_everything(0)
+        ckpt = Checkpointer("t", {"run": i}, root=tmp_path)
+        log = train(params.source, params.env, 0, rngs, torch.device("cpu"), ckpt, progress=False,
+                    stop=EarlyStop(threshold=1.0, games=5)).log
+        assert log.held >= 5 and 25 <= log.games < 60 and log.steps < 20_000
+        steps.append(log.steps)
+    assert steps[0] == steps[1]

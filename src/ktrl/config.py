@@ -195,6 +195,8 @@ class CorrespondenceConfig:
     search_batch: int = field("transitions per memory that the search of the searched layers is scored on",
                               ge=1)
     eval_every: int = field("updates between evaluations of Q_S(G_T(s)) on the target", ge=1)
+    eval_at_start: bool = field("evaluate G_T once more right after the search (update 0), so that a "
+                                "searched start that already undoes the target is kept")
     eval_games: int = field("games per evaluation", ge=1)
     eval_envs: int = field("environments that play them in parallel", ge=1)
     log_every: int = field("updates between loss-curve points", ge=1)
@@ -221,6 +223,8 @@ class FinetuneConfig:
     lr_scale: float = field("the pretrained arms learn at the source's learning rate times this "
                             "(scratch at the source's)", gt=0.0, le=1.0)
     threshold: float = field("mean score of the last 20 games that counts as learned")
+    stop_after_games: int = field("0: every arm plays its whole budget; N > 0: an arm stops once the mean "
+                                  "of its last 20 games has held the threshold for N games in a row", ge=0)
     curve_every: int = field("agent steps between learning-curve points", ge=1)
     checkpoint_seconds: float = field("wall seconds between checkpoints", gt=0.0)
 

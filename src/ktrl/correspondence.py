@@ -346,10 +346,27 @@ def learn_correspondence(cfg: CorrespondenceConfig, loss: LossSettings, task: Ta
         noise.set_state(saved["noise"])
         state = LearnerState(**saved["state"])
         print(f"resuming from checkpoint at step {state.step}", file=sys.stderr)
-    else:
+
+    def evaluate(step: int) -> None:
+        """Q_S(G_T(s)) plays cfg.eval_games games; the best G_T so far is kept."""
+        rot = fmt.angle_layer(models.g_t)
+        scores = evaluate_transfer(q_net, models.g_t, task, cfg.eval_games, cfg.eval_envs,
+                                   seed + 40_000 + step, device)
+        mean = float(np.mean(scores))
+        log.add_games(scores)
+        state.eval_curve.append({"step": step, "eval_reward": round(mean, 3),
+                                 "seconds": round(log.seconds, 1), **({"angle": rot.degrees} if rot else {})})
+        state.strips.append((step, picture(models.g_t)))
+        if mean > state.best:
+            state.best, state.best_step = mean, step
+            state.best_g_t = {k: v.detach().clone() for k, v in models.g_t.state_dict().items()}
+
+    if saved is None:
         search = sample_batch(mem_s, mem_t, cfg.search_batch, rng, device)
         state.search = search_start(models, fmt, search, q, env_model, loss, cfg.angle_candidates, rng,
                                     noise)
+        if cfg.eval_at_start:
+            evaluate(0)
     if progress:
         log.start_bar("learn_correspondence")
     for m in models.generators() + models.discriminators():
@@ -384,16 +401,7 @@ def learn_correspondence(cfg: CorrespondenceConfig, loss: LossSettings, task: Ta
                                          **({"angle_degrees": round(rot.degrees, 3)} if rot else {})})
                 sums, count = dict.fromkeys(sums, 0.0), 0
             if step % cfg.eval_every == 0 or step == cfg.steps:
-                scores = evaluate_transfer(q_net, models.g_t, task, cfg.eval_games, cfg.eval_envs,
-                                           seed + 40_000 + step, device)
-                mean = float(np.mean(scores))
-                log.add_games(scores)
-                state.eval_curve.append({"step": step, "eval_reward": round(mean, 3),
-                                            "seconds": round(log.seconds, 1), **extra})
-                state.strips.append((step, picture(models.g_t)))
-                if mean > state.best:
-                    state.best, state.best_step = mean, step
-                    state.best_g_t = {k: v.detach().clone() for k, v in models.g_t.state_dict().items()}
+                evaluate(step)
             log.advance(1, total=out["total"], m=out["m"], **extra)
             saver.after(step)
     log.close()

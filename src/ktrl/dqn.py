@@ -18,20 +18,21 @@ from ktrl.config import EnvConfig, SourceConfig, TargetConfig
 from ktrl.envs import Envs, EpisodeTracker
 from ktrl.formats.registry import state_format
 from ktrl.losses import huber_loss, td_target
-from ktrl.progress import LearningLog, linear_schedule
+from ktrl.progress import linear_schedule
 from ktrl.replay import ReplayMemory
 from ktrl.runtime import Rngs
-from ktrl.training import PeriodicSave, TrainResult, finish
+from ktrl.training import NEVER, EarlyStop, PeriodicSave, TrainResult, finish
 
 
 def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, device: torch.device,
               ckpt: Checkpointer, progress: bool = True, net: nn.Module | None = None,
               target_task: TargetConfig | None = None,
-              wrap_envs: Callable[[Envs], Envs] | None = None) -> TrainResult:
+              wrap_envs: Callable[[Envs], Envs] | None = None, stop: EarlyStop = NEVER) -> TrainResult:
     """Learn a Q-network on the game, or on `target_task` (the game seen through its transform):
     a new Q-network of the format, or `net` (a pretrained one, to fine-tune; parameters that do
     not require grad stay fixed). `wrap_envs` may put a fixed map between the environments and the agent (a
-    correspondence). Frames only: the replay memory stores each frame of a stack once."""
+    correspondence); `stop` may end it before total_steps. Frames only: the replay memory stores each
+    frame of a stack once."""
     p = cfg.dqn
     rng = rngs.numpy
     chunk = 1000  # agent steps between progress and checkpoint checks
@@ -45,7 +46,7 @@ def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
     target = copy.deepcopy(net).eval()
     opt = torch.optim.RMSprop([w for w in net.parameters() if w.requires_grad], lr=p.lr)
     memory = ReplayMemory(p.replay_size)
-    log = LearningLog(num_chunks * chunk, cfg.curve_every)
+    log = stop.log(num_chunks * chunk, cfg.curve_every)
     start, updates = 0, 0
     saved = ckpt.load()
     if saved is not None:
@@ -79,6 +80,9 @@ def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
 
     with saved_on_interrupt(save):
         for c in range(start, num_chunks):
+            if stop.reached(log):
+                save()
+                break
             for _ in range(chunk):
                 step_no = c * chunk + _
                 eps = linear_schedule(p.eps_start, p.eps_end, p.eps_decay_steps, step_no)

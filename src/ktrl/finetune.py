@@ -30,7 +30,7 @@ from ktrl.formats.base import StateFormat
 from ktrl.formats.registry import state_format
 from ktrl.pqn import train_pqn
 from ktrl.runtime import Rngs
-from ktrl.training import TrainResult
+from ktrl.training import EarlyStop, TrainResult
 from ktrl.unit_range import to_unit
 
 Arm = Literal["transfer", "naive", "scratch"]
@@ -118,8 +118,9 @@ def finetune(params: Params, arm: Arm, seed: int, rngs: Rngs, device: torch.devi
     cfg = arm_settings(params, arm)
     train = train_pqn if cfg.algo == "pqn" else train_dqn
     net, wrap = arm_start(arm, q_source, g_target, device, state_format(params.env))
+    f = params.finetune
     return train(cfg, params.env, seed, rngs, device, ckpt, progress, net=net,
-                 target_task=params.target, wrap_envs=wrap)
+                 target_task=params.target, wrap_envs=wrap, stop=EarlyStop(f.threshold, f.stop_after_games))
 
 
 def steps_to_threshold(curve: list[dict[str, Any]], threshold: float, window: int = 20) -> int | None:

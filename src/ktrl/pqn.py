@@ -21,9 +21,9 @@ from ktrl.config import EnvConfig, SourceConfig, TargetConfig
 from ktrl.envs import Envs, EpisodeTracker
 from ktrl.formats.registry import state_format
 from ktrl.losses import q_lambda_returns
-from ktrl.progress import LearningLog, linear_schedule
+from ktrl.progress import linear_schedule
 from ktrl.runtime import Rngs
-from ktrl.training import PeriodicSave, TrainResult, finish
+from ktrl.training import NEVER, EarlyStop, PeriodicSave, TrainResult, finish
 
 
 def _autocast(enabled: bool) -> torch.autocast:
@@ -38,11 +38,11 @@ def _max_q(net: nn.Module, obs: np.ndarray, device: torch.device, bf16: bool) ->
 def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, device: torch.device,
               ckpt: Checkpointer, progress: bool = True, net: nn.Module | None = None,
               target_task: TargetConfig | None = None,
-              wrap_envs: Callable[[Envs], Envs] | None = None) -> TrainResult:
+              wrap_envs: Callable[[Envs], Envs] | None = None, stop: EarlyStop = NEVER) -> TrainResult:
     """Learn a Q-network on the task, or on `target_task` (the task seen through its transform):
     a new network of the state format's kind, or `net` (a pretrained one, to fine-tune; parameters
     that do not require grad stay fixed). `wrap_envs` may put a fixed map between the environments
-    and the agent (a correspondence)."""
+    and the agent (a correspondence); `stop` may end it before total_steps."""
     p = cfg.pqn
     n, horizon = p.num_envs, p.rollout_steps
     batch = n * horizon
@@ -56,7 +56,7 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
     probe.close()
     net = (fmt.q_network(n_actions, obs_shape, cfg) if net is None else net).to(device)
     opt = torch.optim.Adam([w for w in net.parameters() if w.requires_grad], lr=p.lr, eps=1e-5)
-    log = LearningLog(num_updates * batch, cfg.curve_every)
+    log = stop.log(num_updates * batch, cfg.curve_every)
     start = 0
     saved = ckpt.load()
     if saved is not None:
@@ -94,6 +94,9 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
 
     with saved_on_interrupt(save):
         for update in range(start, num_updates):
+            if stop.reached(log):
+                save()
+                break
             frac_steps = update * batch
             eps = linear_schedule(p.eps_start, p.eps_end, p.eps_decay_fraction * cfg.total_steps,
                                   frac_steps)

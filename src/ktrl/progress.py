@@ -81,12 +81,16 @@ class Progress:
 class LearningLog:
     """Recent game scores, curve points every `curve_every` steps, and a tqdm bar.
 
-    `state()` / `restore()` carry it through a checkpoint; wall time adds up across resumes.
+    With `hold` (a score), `held` counts the games in a row after which the mean of the last
+    `window` games (a full window) was at least `hold`. `state()` / `restore()` carry it through a
+    checkpoint; wall time adds up across resumes.
     """
 
-    def __init__(self, total_steps: int, curve_every: int, window: int = 20):
+    def __init__(self, total_steps: int, curve_every: int, window: int = 20, hold: float | None = None):
         self.total_steps = total_steps
         self.curve_every = curve_every
+        self.hold = hold
+        self.held = 0
         self.recent: deque[float] = deque(maxlen=window)
         self.curve: list[dict[str, Any]] = []
         self.games = 0
@@ -107,7 +111,11 @@ class LearningLog:
         self._bar = Progress(self.total_steps, "step", desc, initial=self.steps)
 
     def add_games(self, scores: list[float]) -> None:
-        self.recent.extend(scores)
+        for score in scores:
+            self.recent.append(score)
+            if self.hold is not None:
+                full = len(self.recent) == self.recent.maxlen
+                self.held = self.held + 1 if full and self.mean_recent() >= self.hold else 0
         self.games += len(scores)
 
     def advance(self, steps: int, **extra: float) -> None:
@@ -128,7 +136,8 @@ class LearningLog:
 
     def state(self) -> dict[str, Any]:
         return {"recent": list(self.recent), "curve": list(self.curve), "games": self.games,
-                "steps": self.steps, "seconds": self.seconds, "next_point": self._next_point}
+                "steps": self.steps, "seconds": self.seconds, "next_point": self._next_point,
+                "held": self.held}
 
     def restore(self, s: dict[str, Any]) -> None:
         self.recent.extend(s["recent"])
@@ -137,3 +146,4 @@ class LearningLog:
         self._prior_seconds = s["seconds"]
         self._start = time.monotonic()
         self._next_point = s["next_point"]
+        self.held = s.get("held", 0)

@@ -35,6 +35,25 @@ class PeriodicSave:
             self.last = self.log.seconds
 
 
+@dataclass(frozen=True)
+class EarlyStop:
+    """Stop learning once the mean of the last 20 games has held `threshold` for `games` games in
+    a row (checked between updates); games 0: never."""
+
+    threshold: float = 0.0
+    games: int = 0
+
+    def log(self, total_steps: int, curve_every: int) -> LearningLog:
+        """The learning log that counts the games held."""
+        return LearningLog(total_steps, curve_every, hold=self.threshold if self.games else None)
+
+    def reached(self, log: LearningLog) -> bool:
+        return self.games > 0 and log.held >= self.games
+
+
+NEVER = EarlyStop()
+
+
 def finish(envs: Envs, log: LearningLog, net: nn.Module) -> TrainResult:
     """Close the environments and the progress bar; the network in eval mode."""
     envs.close()
