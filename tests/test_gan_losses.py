@@ -8,6 +8,7 @@ from ktrl.gan_losses import (
     motion_weights,
     q_loss,
     quantize,
+    relative_model_loss,
     weighted_sum,
 )
 
@@ -133,3 +134,18 @@ def test_l_q_keeps_a_gradient_for_a_q_difference_of_1e_4_under_bf16_autocast():
         assert (float(x.grad.abs().sum()) > 0.0) == expect_gradient
         if fp32_head:
             assert abs(float(loss.detach()) - 1e-4) < 1e-6
+
+
+def test_relative_model_loss_by_hand_is_l_m_over_the_change_of_the_newest_frame():
+    def f(s, a):
+        return s + a[:, None, None].float()
+
+    s = torch.tensor([[[0.0, 1.0], [0.0, 0.0]]])  # (B=1, C=2 frames, 2 values): newest frame [0, 0]
+    nxt = torch.tensor([[[0.0, 0.0], [2.0, 4.0]]])  # newest frame [2, 4]: a mean change of 3
+    a = torch.tensor([1])
+    # F predicts [[1, 2], [1, 1]]: errors 1, 2, 1, 3 -> L_M 1.75
+    torch.testing.assert_close(model_loss(f, s, a, nxt), torch.tensor(1.75))
+    torch.testing.assert_close(relative_model_loss(f, s, a, nxt), torch.tensor(1.75 / 3.0))
+    # halving the picture halves L_M and the change alike: the ratio does not reward it
+    torch.testing.assert_close(relative_model_loss(lambda x, y: 0.5 * f(2 * x, y), 0.5 * s, a, 0.5 * nxt),
+                               relative_model_loss(f, s, a, nxt))

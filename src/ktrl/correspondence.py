@@ -31,6 +31,7 @@ from ktrl.gan_losses import (
     model_loss,
     q_loss,
     quantize,
+    relative_model_loss,
     weighted_sum,
 )
 from ktrl.image_pool import ImagePool
@@ -248,9 +249,10 @@ def search_start(models: Models, fmt: StateFormat, batch: Batch, q: PreciseQ, en
     searched layer is set in turn to the candidates of each stage of its search (the rotation:
     `candidates` evenly spaced angles at a random offset); the one where the weighted RL terms
     (everything but the GAN, whose discriminators are untrained here) are lowest is kept: for G_T,
-    L_M alone when lambda_m > 0 (the other terms are cycles). A generator of several searched
-    layers is searched twice over, each layer with the others at their best so far. With all RL
-    weights 0 (the GAN baseline) nothing is searched. Returns the weighted loss of each candidate
+    L_M alone when lambda_m > 0 (the other terms are cycles), relative to the change of G_T's
+    output for a layer that can crop or flatten the picture (`relative_model_loss`). A generator of
+    several searched layers is searched twice over, each layer with the others at their best so far.
+    With all RL weights 0 (the GAN baseline) nothing is searched. Returns the weighted loss of each candidate
     of G_T's first stage.
     """
     rl = {k: w for k, w in loss.weights.items() if k != "gan"}
@@ -263,9 +265,10 @@ def search_start(models: Models, fmt: StateFormat, batch: Batch, q: PreciseQ, en
     scored = {"g_t": {"m": rl["m"]} if rl.get("m", 0.0) > 0.0 else rl, "g_s": rl}
     first: list[float] = []
 
-    def score(weights: dict[str, float]) -> float:
+    def score(weights: dict[str, float], relative: bool) -> float:
         if set(weights) == {"m"}:  # L_M alone: G_T's two passes and F_S, nothing else
-            m = model_loss(env_model, models.g_t(batch.real_t), batch.action_t, models.g_t(batch.next_t))
+            m = (relative_model_loss if relative else model_loss)(
+                env_model, models.g_t(batch.real_t), batch.action_t, models.g_t(batch.next_t))
             return float(weights["m"] * m)
         terms, _ = generator_terms(models, batch, q, env_model, loss, noise)
         return float(sum(w * terms[k] for k, w in weights.items()))
@@ -282,7 +285,7 @@ def search_start(models: Models, fmt: StateFormat, batch: Batch, q: PreciseQ, en
                         losses = []
                         for v in values if not ties else values[:1]:
                             layer.searched.copy_(v)
-                            losses.append(score(scored[name]))
+                            losses.append(score(scored[name], layer.relative_search))
                         layer.searched.copy_(values[int(np.argmin(losses))])
                         first = first or losses
     return first

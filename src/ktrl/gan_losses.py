@@ -91,6 +91,17 @@ def model_loss(env_model: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], 
     return (env_model(mapped_t, action_t).float() - mapped_next_t.float()).abs().mean()
 
 
+def relative_model_loss(env_model: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+                        mapped_t: torch.Tensor, action_t: torch.Tensor, mapped_next_t: torch.Tensor
+                        ) -> torch.Tensor:
+    """L_M over the mean change of the newest frame, |G_T(s_t+1) - G_T(s_t)|: how much of what
+    changes F_S fails to predict. A map that crops or flattens the picture lowers L_M by leaving
+    less to predict (measured on rot90 Pong: the right quarter turn shifted 12 pixels off the score
+    gave L_M 0.000101 against 0.000168 unshifted); this ratio ranks it behind (0.192 against 0.180)."""
+    change = (mapped_next_t[:, -1].float() - mapped_t[:, -1].float()).abs().mean()
+    return model_loss(env_model, mapped_t, action_t, mapped_next_t) / change.clamp_min(1e-8)
+
+
 def quantize(x: torch.Tensor, noise: float = 0.0, generator: torch.Generator | None = None) -> torch.Tensor:
     """x in [0, 1] -> Gaussian noise of std `noise` added, clamped, rounded to the 256 levels of a
     uint8 frame; the gradient passes straight through (d out / d x = 1).

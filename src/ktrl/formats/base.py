@@ -31,6 +31,10 @@ class SearchedLayer:
     order: each takes the current value and returns the candidates to score; `offset` in [0, 1) is
     drawn once per search, `count` is correspondence.angle_candidates."""
 
+    # Scored for G_T on L_M relative to how much its output changes (`relative_model_loss`), for a
+    # layer that can crop or flatten the picture; else on L_M itself.
+    relative_search: bool = False
+
     @property
     def searched(self) -> nn.Parameter:
         raise NotImplementedError

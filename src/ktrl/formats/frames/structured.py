@@ -98,6 +98,8 @@ class AffineGenerator(SearchedLayer, nn.Module):
     frame repeats its edge (for a shift or a zoom out, the background there).
     """
 
+    relative_search = True  # a shift or a zoom can crop what L_M would have to predict
+
     def __init__(self, height: int = 84, width: int = 84):
         super().__init__()
         self.size = (height, width)
@@ -155,6 +157,8 @@ class AffineGenerator(SearchedLayer, nn.Module):
 class IntensityGenerator(SearchedLayer, nn.Module):
     """One learnable map of grey levels: the value of each of the 256 levels, linearly interpolated
     between levels (so that a non-integer input has a gradient too); starts as the identity."""
+
+    relative_search = True  # a flat curve leaves nothing to predict
 
     def __init__(self, levels: int = 256):
         super().__init__()
