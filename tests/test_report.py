@@ -133,3 +133,20 @@ def test_readme_without_results_is_one_line_and_exit_2(tmp_path, monkeypatch, ca
     assert e.value.code == 2
     assert capsys.readouterr().err.startswith("error: metrics/results.md: not found")
     assert "old" in (tmp_path / "README.md").read_text()
+
+
+def test_an_experiment_s_metrics_are_read_whole_from_its_commit(tmp_path):
+    """`dvc exp show` leaves list metrics out; collect reads each metrics file from the commit."""
+    import subprocess
+
+    def git(*args):
+        subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
+
+    git("init", "-q")
+    learned = {"affine_theta": [[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]], "intensity_levels": {"87": 168.0}}
+    _write(tmp_path / "metrics/correspondence.json", json.dumps(learned))
+    git("add", "-A")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "m")
+    got = report._git_json(tmp_path, "HEAD", "metrics/correspondence.json")
+    assert got["affine_theta"][1][0] == -1.0 and got["intensity_levels"] == {"87": 168.0}
+    assert report._git_json(tmp_path, "HEAD", "metrics/finetune.json") is None

@@ -86,6 +86,13 @@ def _git_csv(root: Path, rev: str, path: str) -> list[dict[str, str]]:
     return list(csv.DictReader(text.splitlines())) if text else []
 
 
+def _git_json(root: Path, rev: str, path: str) -> Any:
+    """A JSON file as an experiment's commit holds it, whole (None if it holds none): `dvc exp show`
+    leaves out the metrics that are lists, such as a learned affine matrix."""
+    proc = subprocess.run(["git", "show", f"{rev}:{path}"], cwd=root, capture_output=True, text=True)
+    return json.loads(proc.stdout) if proc.returncode == 0 and proc.stdout.strip() else None
+
+
 def _params_of(data: dict[str, Any]) -> dict[str, Any]:
     return _flat((data.get("params") or {}).get("params.yaml", {}).get("data", {}))
 
@@ -126,7 +133,9 @@ def collect_experiments(root: Path = Path("."), rev: str | None = None, out: Pat
                     continue
                 params = _params_of(data)
                 changed = {k: v for k, v in params.items() if k not in PARAM_KEYS and baseline.get(k) != v}
-                metrics = {f: (data.get("metrics") or {}).get(f, {}).get("data") for f in METRIC_FILES}
+                shown = data.get("metrics") or {}
+                metrics = {f: _git_json(root, rev["rev"], f) or shown.get(f, {}).get("data")
+                           for f in METRIC_FILES}
                 if not finetune_is_its_own(root, rev["rev"]):
                     metrics["metrics/finetune.json"] = None
                 write_json(out / EXPERIMENTS / f"{name}.json", {
