@@ -251,9 +251,9 @@ def search_start(models: Models, fmt: StateFormat, batch: Batch, q: PreciseQ, en
     (everything but the GAN, whose discriminators are untrained here) are lowest is kept: for G_T,
     L_M alone when lambda_m > 0 (the other terms are cycles), relative to the change of G_T's
     output for a layer that can crop or flatten the picture (`relative_model_loss`). A generator of
-    several searched layers is searched twice over, each layer with the others at their best so far.
-    With all RL weights 0 (the GAN baseline) nothing is searched. Returns the weighted loss of each candidate
-    of G_T's first stage.
+    several searched layers is searched twice over, each layer with the others at their best so
+    far. With all RL weights 0 (the GAN baseline) nothing is searched. Returns the weighted loss of
+    each candidate of G_T's first stage.
     """
     rl = {k: w for k, w in loss.weights.items() if k != "gan"}
     if candidates <= 1 or sum(rl.values()) == 0.0:
@@ -316,13 +316,12 @@ class LearnerState:
 
 def learn_correspondence(cfg: CorrespondenceConfig, loss: LossSettings, task: TargetTask, seed: int,
                          rngs: Rngs, q_net: nn.Module, env_model: nn.Module, mem_s: Transitions,
-                         mem_t: Transitions,
-                         device: torch.device, ckpt: Checkpointer, progress: bool = True,
+                         mem_t: Transitions, device: torch.device, ckpt: Checkpointer, progress: bool = True,
                          attrs_t: dict[str, Any] | None = None) -> CorrespondenceOutcome:
     """Learn G_T from the memories through the frozen Q_S and F_S, scoring it on `task` every
     cfg.eval_every updates; `attrs_t` (the target memory's attributes) lets vector states draw
-    their pictures against the true target map. Batches, the image pools and the angle search
-    draw from rngs.numpy, instance noise from rngs.torch (on `device`), the networks' initial
+    their pictures against the true target map. Batches, the image pools and the search draw
+    from rngs.numpy, instance noise from rngs.torch (on `device`), the networks' initial
     weights from torch's global generator as the stage seeded it; evaluation games from `seed`."""
     fmt = task.fmt
     rng, noise = rngs
