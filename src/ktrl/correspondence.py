@@ -9,6 +9,7 @@ updates, argmax_a Q_S(G_T(s), a) plays the target task and the best G_T so far i
 from __future__ import annotations
 
 import copy
+import itertools
 import math
 import sys
 from dataclasses import dataclass, field
@@ -251,9 +252,11 @@ def search_start(models: Models, fmt: StateFormat, batch: Batch, q: PreciseQ, en
     (everything but the GAN, whose discriminators are untrained here) are lowest is kept: for G_T,
     L_M alone when lambda_m > 0 (the other terms are cycles), relative to the change of G_T's
     output for a layer that can crop or flatten the picture (`relative_model_loss`). A generator of
-    several searched layers is searched twice over, each layer with the others at their best so
-    far. With all RL weights 0 (the GAN baseline) nothing is searched. Returns the weighted loss of
-    each candidate of G_T's first stage.
+    several searched layers first scores every combination of its layers' coarse candidates (for
+    affine+intensity: 8 dihedral elements times rising or falling grey levels), then is searched
+    twice over, each layer with the others at their best so far. With all RL weights 0 (the GAN
+    baseline) nothing is searched. Returns the weighted loss of each candidate of G_T's first
+    stage.
     """
     rl = {k: w for k, w in loss.weights.items() if k != "gan"}
     if candidates <= 1 or sum(rl.values()) == 0.0:
@@ -278,6 +281,17 @@ def search_start(models: Models, fmt: StateFormat, batch: Batch, q: PreciseQ, en
             layers = fmt.search_layers(getattr(models, name))
             # L_M does not see G_S: scored on it alone, every G_S candidate ties and the first is kept.
             ties = name == "g_s" and set(scored[name]) == {"m"}
+            coarse = [layer for layer in layers if layer.coarse_candidates()]
+            if len(coarse) > 1 and not ties:  # every combination of the layers' coarse candidates
+                combos = list(itertools.product(*(layer.coarse_candidates() for layer in coarse)))
+                losses = []
+                for combo in combos:
+                    for layer, v in zip(coarse, combo, strict=True):
+                        layer.searched.copy_(v)
+                    losses.append(score(scored[name], any(layer.relative_search for layer in coarse)))
+                for layer, v in zip(coarse, combos[int(np.argmin(losses))], strict=True):
+                    layer.searched.copy_(v)
+                first = first or losses
             for _ in range(2 if len(layers) > 1 else 1):
                 for layer in layers:
                     for stage in layer.search_stages(offset, candidates):

@@ -42,6 +42,11 @@ class SearchedLayer:
     def search_stages(self, offset: float, count: int) -> list[Callable[[torch.Tensor], list[torch.Tensor]]]:
         raise NotImplementedError
 
+    def coarse_candidates(self) -> list[torch.Tensor]:
+        """A few values that, in a generator of several searched layers, are first scored in every
+        combination with the other layers' (none: the layer joins only the per-layer stages)."""
+        return []
+
 
 class ModelFiles(NamedTuple):
     """The file format of each model a format trains, and the class that file rebuilds."""

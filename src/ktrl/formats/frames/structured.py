@@ -132,6 +132,11 @@ class AffineGenerator(SearchedLayer, nn.Module):
 
         return [linear, shifts(AFFINE_COARSE_SHIFT), shifts(AFFINE_FINE_SHIFT)]
 
+    def coarse_candidates(self) -> list[torch.Tensor]:
+        """The eight dihedral elements, unscaled and unshifted."""
+        return [torch.tensor([[m[0][0], m[0][1], 0.0], [m[1][0], m[1][1], 0.0]], dtype=torch.float32)
+                for m in DIHEDRAL_XY]
+
     def pixel_map_error(self) -> float:
         """How far (in pixels, at the frame's corners) the map is from the nearest exact pixel map."""
         h, w = self.size
@@ -176,6 +181,11 @@ class IntensityGenerator(SearchedLayer, nn.Module):
             return [c for g in INTENSITY_GAMMAS for c in (x ** g, 1.0 - x ** g)]
 
         return [curves]
+
+    def coarse_candidates(self) -> list[torch.Tensor]:
+        """The identity and the inversion."""
+        x = torch.linspace(0.0, 1.0, self.table.numel())
+        return [x, 1.0 - x]
 
     def curve(self) -> torch.Tensor:
         """The value of every level, in [0, 1]."""
