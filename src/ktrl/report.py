@@ -80,17 +80,23 @@ def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def _git_show(root: Path, rev: str, path: str) -> str:
+    """A file as the commit `rev` holds it ("" if it holds none)."""
+    proc = subprocess.run(["git", "show", f"{rev}:{path}"], cwd=root, capture_output=True, text=True)
+    return proc.stdout if proc.returncode == 0 else ""
+
+
 def _git_csv(root: Path, rev: str, path: str) -> list[dict[str, str]]:
     """The rows of a CSV file as an experiment's commit holds it (none if it holds none)."""
-    text = subprocess.run(["git", "show", f"{rev}:{path}"], cwd=root, capture_output=True, text=True).stdout
+    text = _git_show(root, rev, path)
     return list(csv.DictReader(text.splitlines())) if text else []
 
 
 def _git_json(root: Path, rev: str, path: str) -> Any:
     """A JSON file as an experiment's commit holds it, whole (None if it holds none): `dvc exp show`
     leaves out the metrics that are lists, such as a learned affine matrix."""
-    proc = subprocess.run(["git", "show", f"{rev}:{path}"], cwd=root, capture_output=True, text=True)
-    return json.loads(proc.stdout) if proc.returncode == 0 and proc.stdout.strip() else None
+    text = _git_show(root, rev, path)
+    return json.loads(text) if text.strip() else None
 
 
 def _params_of(data: dict[str, Any]) -> dict[str, Any]:

@@ -23,7 +23,7 @@ from ktrl.formats.frames.generators import (
     structured_alone,
 )
 from ktrl.formats.frames.networks import QNetwork
-from ktrl.formats.frames.transforms import TRANSFORMS, FrameTransform
+from ktrl.formats.frames.transforms import TRANSFORMS, FrameTransform, unknown_part
 from ktrl.images import frames_grid
 from ktrl.unit_range import to_unit
 
@@ -47,7 +47,7 @@ class Frames(StateFormat):
 
     def unknown_transform(self, spec):
         """Any composition of the parts in `transforms` applies (rot90+invert)."""
-        return next((p for p in (q.strip() for q in spec.split("+")) if p not in TRANSFORMS), None)
+        return unknown_part(spec)
 
     def open_envs(self, env_cfg, num_envs, seed, target=None):
         return AtariEnvs(env_cfg, num_envs, seed, FrameTransform.of(target) if target else None)

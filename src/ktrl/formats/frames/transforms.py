@@ -44,15 +44,19 @@ DIHEDRAL_MATRIX = {
 }
 
 
+def unknown_part(spec: str) -> str | None:
+    """The first part of `spec` that is not a transform, or None."""
+    return next((p for p in (q.strip() for q in spec.split("+")) if p not in TRANSFORMS), None)
+
+
 def split_transform(spec: str) -> tuple[str, ...]:
     """The parts of `spec` ('rot90+invert' -> ('rot90', 'invert')); a one-line error names any part
     that is not a transform."""
-    parts = tuple(p.strip() for p in spec.split("+"))
-    for p in parts:
-        if p not in TRANSFORMS:
-            raise KtError(f"target.transform: unknown part {p!r} in {spec!r} "
-                          f"(known: {', '.join(TRANSFORMS)}; compose with +)")
-    return parts
+    bad = unknown_part(spec)
+    if bad is not None:
+        raise KtError(f"target.transform: unknown part {bad!r} in {spec!r} "
+                      f"(known: {', '.join(TRANSFORMS)}; compose with +)")
+    return tuple(p.strip() for p in spec.split("+"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,8 +77,9 @@ class FrameTransform:
         return cls(target.transform, float(target.zoom), (int(target.shift[0]), int(target.shift[1])),
                    float(target.gamma))
 
-    @property
+    @functools.cached_property
     def parts(self) -> tuple[str, ...]:
+        """Parsed once: a transform is applied at every environment step."""
         return split_transform(self.spec)
 
     def params(self) -> dict[str, Any]:
