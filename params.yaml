@@ -115,6 +115,8 @@ correspondence:
   eval_envs: 5
   log_every: 25
   bf16: false          # true: bf16 autocast, which pays on a GPU or a CPU with amx_bf16 or avx512_bf16
+  seed_offset: 0       # this stage's seed is seed + seed_offset: -S correspondence.seed_offset=N
+                       #   reruns the correspondence alone at another seed (docs/sweeps.md)
   checkpoint_seconds: 60
 
 evaluate:

@@ -39,14 +39,15 @@ def main(argv: list[str] | None = None) -> None:
     mem_s, _ = read_memory(args.source_memory, expect={"role": "source", "state_format": fmt.name})
     mem_t, attrs_t = read_memory(args.target_memory, expect={"role": "target",
                                                              **fmt.target_expect(params.target)})
-    key = {"seed": params.seed, "lambdas": [params.lambda_cyc, params.lambda_q, params.lambda_m],
+    seed = params.seed + params.correspondence.seed_offset
+    key = {"seed": seed, "lambdas": [params.lambda_cyc, params.lambda_q, params.lambda_m],
            "env": section_dict(params.env), "target": section_dict(params.target),
            "correspondence": section_dict(params.correspondence)}
     deps = [args.q_source, args.env_model, args.source_memory, args.target_memory]
     ckpt = Checkpointer("learn_correspondence", key, deps)
-    rngs = seed_everything(params.seed, device)  # after loading: the generators' weights draw from here
+    rngs = seed_everything(seed, device)  # after loading: the generators' weights draw from here
     out = learn_correspondence(params.correspondence, LossSettings.of(params), TargetTask.of(params),
-                               params.seed, rngs, q_net, env_model, mem_s, mem_t, device, ckpt,
+                               seed, rngs, q_net, env_model, mem_s, mem_t, device, ckpt,
                                attrs_t=attrs_t)
     with atomic_path(args.strips) as tmp:
         tmp.mkdir()

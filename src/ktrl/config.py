@@ -201,6 +201,8 @@ class CorrespondenceConfig:
     eval_envs: int = field("environments that play them in parallel", ge=1)
     log_every: int = field("updates between loss-curve points", ge=1)
     bf16: bool = field("bfloat16 autocast on the CPU")
+    seed_offset: int = field("added to the top-level seed for this stage alone: a seed sweep of the "
+                             "correspondence that keeps Q_S, the memories and F_S", ge=0)
     checkpoint_seconds: float = field("wall seconds between checkpoints", gt=0.0)
 
 

@@ -33,6 +33,8 @@ from ktrl.config import TargetConfig
 from ktrl.errors import KtError
 from ktrl.formats.registry import game_format
 from ktrl.io import atomic_path, write_json
+from ktrl.sweeps import SWEEPS
+from ktrl.sweeps import table as sweep_table
 
 METRICS = Path("metrics")
 EXPERIMENTS = METRICS / "experiments"
@@ -119,23 +121,24 @@ def finetune_is_its_own(root: Path, rev: str) -> bool:
     return made is not None and made == used
 
 
-def collect_experiments(root: Path = Path("."), rev: str | None = None, out: Path | None = None) -> list[str]:
+def collect_experiments(root: Path = Path("."), rev: str | None = None, out: Path | None = None,
+                        names: set[str] | None = None) -> list[str]:
     """Write metrics/experiments/<name>.json under `out` (default: `root`) for every named
     experiment of `root`'s current commit (or of `rev`, for experiments based on an earlier
-    commit): the params of PARAM_KEYS and every other one that the experiment changed from its
-    baseline, and its metrics."""
+    commit; only those in `names`, when given): the params of PARAM_KEYS and every other one that
+    the experiment changed from its baseline, and its metrics."""
     out = root if out is None else out
     cmd = ["dvc", "exp", "show", "--json"] + (["--rev", rev] if rev else [])
     proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True)
     if proc.returncode != 0:
         raise KtError(f"dvc exp show failed: {proc.stderr.strip().splitlines()[-1] if proc.stderr else ''}")
-    names = []
+    collected = []
     for row in json.loads(proc.stdout):
         baseline = _params_of(row.get("data") or {})
         for exp in row.get("experiments") or []:
             for rev in exp.get("revs", []):
                 name, data = rev.get("name"), rev.get("data") or {}
-                if not name:
+                if not name or (names is not None and name not in names):
                     continue
                 params = _params_of(data)
                 changed = {k: v for k, v in params.items() if k not in PARAM_KEYS and baseline.get(k) != v}
@@ -160,8 +163,8 @@ def collect_experiments(root: Path = Path("."), rev: str | None = None, out: Pat
                     if png:
                         with atomic_path(out / EXPERIMENT_FIGURES / f"{name}_best_g_t.png") as tmp:
                             tmp.write_bytes(png)
-                names.append(name)
-    return names
+                collected.append(name)
+    return collected
 
 
 def is_vector(params: dict[str, Any]) -> bool:
@@ -417,6 +420,8 @@ def render() -> list[Path]:
             table += "\n\n" + finetune_table(r["finetune"], f"{r['params'].get('env.game')} through a "
                                                            f"{r['params'].get('target.transform')} "
                                                            f"(experiment {r['name']})")
+    for path in sorted(SWEEPS.glob("*.json")):  # each sweep's points and summary (ktrl.sweep)
+        table += "\n\n" + sweep_table(json.loads(path.read_text()))
     with atomic_path(RESULTS) as tmp:
         tmp.write_text(table + "\n")
     with atomic_path(ABLATION) as tmp:

@@ -1,0 +1,204 @@
+"""The points of a sweep run on a Ray cluster: each on a worker, as `dvc exp run --temp` in a clone
+of its own, its inputs from a shared DVC remote, its experiment pushed with `dvc exp push` to a
+shared git remote, from which the driver pulls it (`dvc exp pull`).
+
+The driver (the machine where `python -m ktrl.sweep run` is started) pushes the current commit to
+the git remote as refs/sweeps/<sweep> and the outputs it has in its cache to the DVC remote; a
+worker clones that ref, pulls what the remote holds of its outputs (a point then reruns only the
+stages that its `-S` values change) and runs its point. A point whose commands fail is run again
+up to `retries` times (and Ray reruns one whose worker was lost as often); then it is reported
+failed with the log of its last try. Ray is an optional
+extra: `pip install -e '.[cluster]'`. docs/sweeps.md: several machines, and what a worker needs.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import subprocess
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ktrl.errors import KtError
+from ktrl.report import collect_experiments
+from ktrl.sweeps import Point
+
+REMOTE = "ktrl_sweep"  # the name the shared DVC remote is given in each clone's .dvc/config.local
+LOG_TAIL = 20_000  # characters of a failed point's log that come back to the driver
+
+
+@dataclass(frozen=True)
+class Job:
+    """What every point of a sweep shares."""
+
+    sweep: str
+    git_remote: str
+    dvc_remote: str
+    targets: tuple[str, ...] = ()
+    cpus: int = 1
+    workdir: str | None = None
+
+    @property
+    def base_ref(self) -> str:
+        return f"refs/sweeps/{self.sweep}"
+
+
+class PointFailed(Exception):
+    """A point's command failed on its worker; the log of what it ran is kept."""
+
+    def __init__(self, name: str, log: str):
+        super().__init__(name, log)
+        self.name, self.log = name, log
+
+    def __str__(self) -> str:
+        """The stage's own one-line error where the log has one, else the log's last line."""
+        lines = [line for line in self.log.splitlines() if line.strip()]
+        ours = [line for line in lines if line.startswith("error: ")]
+        return f"{self.name}: {(ours or lines or [''])[-1]}"
+
+
+def _env(cpus: int) -> dict[str, str]:
+    """The worker's environment for DVC and the stages: the clone's own src/ first on the path
+    (a stage runs the code of the commit it belongs to), torch on `cpus` threads."""
+    env = {**os.environ, "DVC_NO_ANALYTICS": "1", "PYTHONUNBUFFERED": "1",
+           "OMP_NUM_THREADS": str(cpus), "MKL_NUM_THREADS": str(cpus)}
+    env["PYTHONPATH"] = os.pathsep.join(["src", *filter(None, [os.environ.get("PYTHONPATH")])])
+    return env
+
+
+def _run(cmd: list[str], cwd: Path, log: list[str], env: dict[str, str]) -> None:
+    log.append(f"$ {' '.join(cmd)}\n")
+    proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True)
+    log.append(proc.stdout + proc.stderr)
+    if proc.returncode != 0:
+        log.append(f"exit status {proc.returncode}\n")
+        raise RuntimeError(f"{cmd[0]} {cmd[1]} exited with {proc.returncode}")
+
+
+def run_point(point: Point, job: Job) -> dict[str, Any]:
+    """A worker's whole job for one point, in a fresh clone that is removed afterwards; its worker,
+    its seconds and its log, or PointFailed with the log."""
+    start, log = time.perf_counter(), []
+    work = Path(tempfile.mkdtemp(prefix=f"ktrl-{point.name}-", dir=job.workdir))
+    env = _env(job.cpus)
+    try:
+        _run(["git", "init", "-q", "repo"], work, log, env)
+        repo = work / "repo"
+        for cmd in (["git", "remote", "add", "origin", job.git_remote],
+                    ["git", "fetch", "-q", "origin", job.base_ref],
+                    ["git", "checkout", "-q", "FETCH_HEAD"],
+                    ["git", "config", "user.name", "ktrl sweep"],
+                    ["git", "config", "user.email", "ktrl-sweep@localhost"],
+                    ["dvc", "remote", "add", "--local", "-f", "-d", REMOTE, job.dvc_remote],
+                    ["dvc", "pull", "-q", "--allow-missing"],
+                    ["dvc", "exp", "run", "--temp", "-n", point.name, *point.flags(), *job.targets],
+                    ["dvc", "exp", "push", "-f", "origin", point.name]):
+            _run(cmd, repo, log, env)
+    except (RuntimeError, OSError) as e:
+        log.append(f"{e}\n")
+        raise PointFailed(point.name, "".join(log)[-LOG_TAIL:]) from None
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return {"worker": socket.gethostname(), "node": _ray().get_runtime_context().get_node_id()[:12],
+            "seconds": round(time.perf_counter() - start, 1), "log": "".join(log)[-LOG_TAIL:]}
+
+
+def _git(args: list[str], cwd: Path = Path(".")) -> str:
+    proc = subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise KtError(f"git {' '.join(args)}: {(proc.stderr.strip().splitlines() or [''])[-1]}")
+    return proc.stdout.strip()
+
+
+def _dvc(args: list[str], cwd: Path = Path(".")) -> subprocess.CompletedProcess:
+    return subprocess.run(["dvc", *args], cwd=cwd, capture_output=True, text=True,
+                          env={**os.environ, "DVC_NO_ANALYTICS": "1"})
+
+
+def publish_base(job: Job, root: Path = Path(".")) -> str:
+    """Push HEAD to the git remote as the sweep's base and the outputs the local cache holds to the
+    DVC remote; HEAD's commit. A tracked file with changes not committed is refused: the workers
+    would not see them."""
+    status = _git(["status", "--porcelain", "--untracked-files=no"], root)
+    dirty = [line.strip() for line in status.splitlines() if line.strip()]
+    if dirty:
+        raise KtError(f"uncommitted changes ({dirty[0]} ...): commit them, the workers run the commit")
+    sha = _git(["rev-parse", "HEAD"], root)
+    _git(["push", "-q", "-f", job.git_remote, f"HEAD:{job.base_ref}"], root)
+    proc = _dvc(["remote", "add", "--local", "-f", REMOTE, job.dvc_remote], root)
+    if proc.returncode != 0:
+        raise KtError(f"dvc remote add {job.dvc_remote}: {proc.stderr.strip()}")
+    # Outputs that were never made here are simply not pushed (dvc reports them missing).
+    _dvc(["push", "-q", "-r", REMOTE], root)
+    return sha
+
+
+def _ray():
+    try:
+        import ray
+    except ImportError:
+        raise KtError("ray is not installed: pip install -e '.[cluster]'") from None
+    return ray
+
+
+def run_sweep(points: list[Point], job: Job, address: str | None = None, retries: int = 1,
+              pull_cache: bool = True, root: Path = Path(".")) -> dict[str, Any]:
+    """Every point on the cluster at `address` (None: a local one on this machine's CPUs); each
+    finished point pulled into `root` and snapshotted into metrics/experiments/; the sweep's record."""
+    ray = _ray()
+    sha = publish_base(job, root)
+    record: dict[str, Any] = {
+        "name": job.sweep, "base": sha, "targets": list(job.targets), "git_remote": job.git_remote,
+        "dvc_remote": job.dvc_remote, "retries": retries,
+        "points": [{"name": p.name, "sets": [list(s) for s in p.sets], "status": "pending", "attempts": 0}
+                   for p in points]}
+    by_name = {p["name"]: p for p in record["points"]}
+    ray.init(address=address, log_to_driver=False, include_dashboard=False,
+             **({} if address else {"num_cpus": os.cpu_count()}))
+    try:
+        # Ray reruns a point whose worker was lost; a point whose commands failed is resubmitted
+        # here, so that each attempt and its log are counted.
+        task = ray.remote(run_point).options(num_cpus=job.cpus, max_retries=retries)
+        pending = {task.remote(p, job): p for p in points}
+        print(f"sweep {job.sweep}: {len(points)} points on {ray.cluster_resources().get('CPU', 0):.0f} CPUs, "
+              f"{job.cpus} per point", flush=True)
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            point = pending.pop(ready[0])
+            entry = by_name[point.name]
+            entry["attempts"] += 1
+            try:
+                out = ray.get(ready[0])
+            except Exception as e:  # the point's own failure, or its worker's after Ray's retries
+                cause = getattr(e, "cause", None) or e
+                entry.update(status="failed", log=cause.log if isinstance(cause, PointFailed) else str(e),
+                             error=str(cause).splitlines()[0] if str(cause) else type(cause).__name__)
+                if isinstance(cause, PointFailed) and entry["attempts"] <= retries:
+                    print(f"  {point.name}: attempt {entry['attempts']} failed ({entry['error']}), again",
+                          flush=True)
+                    pending[task.remote(point, job)] = point
+                else:
+                    print(f"  {point.name}: failed after {entry['attempts']} attempts: {entry['error']}",
+                          flush=True)
+                continue
+            pull = _dvc(["exp", "pull", "-f", *(["-r", REMOTE] if pull_cache else ["--no-cache"]),
+                         job.git_remote, point.name], root)
+            if pull.returncode != 0:
+                entry.update(status="failed", log=out["log"] + pull.stdout + pull.stderr,
+                             error=f"dvc exp pull: {(pull.stderr.strip().splitlines() or [''])[-1]}")
+                print(f"  {point.name}: ran, but {entry['error']}", flush=True)
+                continue
+            entry.update(status="done", worker=out["worker"], node=out["node"], seconds=out["seconds"],
+                         error=None)
+            entry.pop("log", None)
+            print(f"  {point.name}: done on {out['worker']} in {out['seconds']:.0f} s", flush=True)
+    finally:
+        ray.shutdown()
+    done = {p["name"] for p in record["points"] if p["status"] == "done"}
+    if done:
+        collect_experiments(root, rev=sha, out=root, names=done)
+    return record

@@ -1,0 +1,84 @@
+"""Sweeps: one experiment at many points, a grid of `-S` values or seeds, each point a named DVC
+experiment run on a Ray cluster (ktrl.cluster), and the summary of the sweep (ktrl.sweeps).
+
+    python -m ktrl.sweep run NAME --seeds 0 1 2 3 4 --git-remote URL --dvc-remote URL
+    python -m ktrl.sweep run NAME --grid lambda_q=0,1 --grid lambda_cyc=0,1 --target evaluate ...
+    python -m ktrl.sweep show NAME          the table of metrics/sweeps/NAME.json again
+
+`run` runs every point as `dvc exp run --temp` on a worker of the cluster (docs/sweeps.md: how to
+set one up over several machines), pulls the points it finished, snapshots them into
+metrics/experiments/<point>.json and writes metrics/sweeps/NAME.json, NAME.md and NAME.png (each
+point, then each metric's mean, 95% interval, min and max) and each failed point's log. It exits
+with status 1 when a point failed, after writing all of that.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ktrl.cluster import Job, run_sweep
+from ktrl.errors import KtError
+from ktrl.sweeps import check_keys, parse_assignment, points, read, table, with_metrics, write
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m ktrl.sweep", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run a sweep on a Ray cluster")
+    r.add_argument("name", help="the sweep's name, the prefix of its points' experiment names")
+    r.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2",
+                   help="a params key and its values (repeat for a grid of several keys)")
+    r.add_argument("--seeds", type=int, nargs="+", default=[], help="run every grid point at each seed")
+    r.add_argument("--seed-key", default="seed",
+                   help="the params key the seeds go to (default seed, which every stage uses; "
+                        "correspondence.seed_offset: the correspondence alone)")
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a -S value common to every point (repeatable)")
+    r.add_argument("--target", action="append", default=[], metavar="STAGE",
+                   help="the stage(s) each point runs up to (default: the whole pipeline)")
+    r.add_argument("--git-remote", required=True, help="a git URL every worker and the driver reach")
+    r.add_argument("--dvc-remote", required=True, help="a DVC remote URL every worker and the driver reach")
+    r.add_argument("--address", default=None,
+                   help="the Ray cluster (host:port of its head, or auto); default: a local one")
+    r.add_argument("--cpus-per-point", type=int, default=1,
+                   help="CPUs each point takes, and torch's threads in it (default 1)")
+    r.add_argument("--retries", type=int, default=1, help="times a failed point is run again (default 1)")
+    r.add_argument("--workdir", default=None, help="where a worker clones the repository (default: its temp)")
+    r.add_argument("--no-cache", action="store_true",
+                   help="pull only the points' git refs (metrics, params), not their outputs")
+    s = sub.add_parser("show", help="print a sweep's table")
+    s.add_argument("name")
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "show":
+            print(table(read(args.name)))
+            return
+        common = [tuple(parse_assignment(t, "--set")) for t in args.set]
+        if any(len(v) != 1 for _, v in common):
+            raise KtError("--set takes one value: KEY=VALUE")
+        pts = points(args.name, [parse_assignment(g, "--grid") for g in args.grid], args.seeds,
+                     [(k, v[0]) for k, v in common], args.seed_key)
+        check_keys(pts)
+        if args.cpus_per_point < 1 or args.retries < 0:
+            raise KtError("--cpus-per-point must be >= 1 and --retries >= 0")
+        job = Job(sweep=args.name, git_remote=args.git_remote, dvc_remote=args.dvc_remote,
+                  targets=tuple(args.target), cpus=args.cpus_per_point, workdir=args.workdir)
+        record = run_sweep(pts, job, address=args.address, retries=args.retries, pull_cache=not args.no_cache)
+        record["common"] = [list(c) for c in ((k, v[0]) for k, v in common)]
+        for path in write(with_metrics(record)):
+            print(path)
+        print(table(record))
+        failed = [p for p in record["points"] if p["status"] != "done"]
+        if failed:
+            print(f"error: {len(failed)} of {len(record['points'])} points failed: "
+                  + ", ".join(f"{p['name']} (log: {p.get('log_file')})" for p in failed), file=sys.stderr)
+            sys.exit(1)
+    except KtError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,214 @@
+"""A sweep's points and record: the named experiments that a grid of `-S` values and seeds makes,
+and what a finished sweep wrote, metrics/sweeps/NAME.json (every point: its `-S` values, status,
+attempts, worker, seconds, metrics), NAME.md (every point, then each metric's mean, 95% interval,
+min and max), NAME.png, and a failed point's log in NAME/<point>.log. ktrl.cluster runs the points;
+ktrl.sweep is the command."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ktrl.errors import KtError
+from ktrl.io import atomic_path, write_json
+
+SWEEPS = Path("metrics/sweeps")
+EXPERIMENTS = Path("metrics/experiments")
+# (section of an experiment's snapshot, key, column): the figures a sweep is summarised by.
+SUMMARY = (("evaluate", "transfer_mean_reward", "transfer (30 games)"),
+           ("correspondence", "best_eval_reward", "best eval"),
+           ("correspondence", "final_eval_reward", "final eval"),
+           ("correspondence", "wall_seconds", "correspondence wall s"))
+# Student's t, two-sided 95%, by degrees of freedom (1..30); beyond 30 the normal 1.96 is close.
+_T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160,
+         2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056,
+         2.052, 2.048, 2.045, 2.042)
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
+
+
+@dataclass(frozen=True)
+class Point:
+    """One experiment of a sweep: its name and the `-S key=value` pairs that make it."""
+
+    name: str
+    sets: tuple[tuple[str, str], ...]
+
+    def flags(self) -> list[str]:
+        return [arg for key, value in self.sets for arg in ("-S", f"{key}={value}")]
+
+
+def _ref_safe(text: str) -> str:
+    """`text` as a part of a git ref name: anything but letters, digits and `_.+-` becomes `_`."""
+    return re.sub(r"[^A-Za-z0-9_.+-]", "_", text)
+
+
+def parse_assignment(text: str, option: str) -> tuple[str, list[str]]:
+    """`KEY=V1,V2,...` into the key and its values."""
+    key, sep, values = text.partition("=")
+    if not sep or not key or not values:
+        raise KtError(f"{option} {text!r}: expected KEY=VALUE[,VALUE...]")
+    return key, values.split(",")
+
+
+def points(sweep: str, grid: list[tuple[str, list[str]]], seeds: list[int],
+           common: list[tuple[str, str]] = (), seed_key: str = "seed") -> list[Point]:
+    """Every combination of the grid's values and the seeds (values of `seed_key`), named
+    `<sweep>-<key><value>-...` by each key's last dotted part; `common` goes into every point."""
+    if not _NAME.match(sweep):
+        raise KtError(f"sweep name {sweep!r}: use letters, digits and _.+- only")
+    if not grid and not seeds:
+        raise KtError("a sweep needs --grid KEY=V1,V2 or --seeds N ...")
+    axes = [[(key, v) for v in values] for key, values in grid]
+    if seeds:
+        axes.append([(seed_key, str(s)) for s in seeds])
+    out = []
+    for combo in itertools.product(*axes):
+        name = "-".join([sweep, *(_ref_safe(k.rsplit(".", 1)[-1] + v) for k, v in combo)])
+        out.append(Point(name, tuple(common) + tuple(combo)))
+    if len({p.name for p in out}) != len(out):
+        raise KtError("two points of the sweep would have one name: give each --grid key distinct values")
+    return out
+
+
+def check_keys(pts: list[Point], params: Path = Path("params.yaml")) -> None:
+    """Refuse a `-S` key that params.yaml does not have before anything runs; values are checked
+    by the stages, as in any `dvc exp run`."""
+    data = yaml.safe_load(params.read_text())
+    for key, _ in pts[0].sets:
+        node: Any = data
+        for part in key.split("."):
+            if not isinstance(node, dict) or part not in node:
+                raise KtError(f"{key}: not a key of {params}")
+            node = node[part]
+
+
+def interval(values: list[float]) -> dict[str, float | int]:
+    """Mean, the 95% interval of the mean (Student's t), min and max of `values`."""
+    n = len(values)
+    mean = sum(values) / n
+    half = 0.0
+    if n > 1:
+        std = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1))
+        half = (_T975[n - 2] if n - 1 <= len(_T975) else 1.96) * std / math.sqrt(n)
+    return {"n": n, "mean": mean, "ci95_low": mean - half, "ci95_high": mean + half,
+            "min": min(values), "max": max(values)}
+
+
+def summarize(record: dict[str, Any]) -> dict[str, dict[str, float | int]]:
+    """Each SUMMARY metric over the sweep's finished points (those that report it)."""
+    out = {}
+    for section, key, column in SUMMARY:
+        values = [p["metrics"][section][key] for p in record["points"]
+                  if p["status"] == "done" and isinstance((p.get("metrics") or {}).get(section), dict)
+                  and isinstance(p["metrics"][section].get(key), int | float)]
+        if values:
+            out[column] = interval([float(v) for v in values])
+    return out
+
+
+def _fmt(x: Any, digits: int = 2) -> str:
+    if x is None:
+        return "–"
+    return f"{x:.{digits}f}" if isinstance(x, float) else str(x)
+
+
+def table(record: dict[str, Any]) -> str:
+    """Every point of the sweep, then one line per summarised metric."""
+    columns = [c for _, _, c in SUMMARY]
+    done = sum(p["status"] == "done" for p in record["points"])
+    lines = [f"Sweep `{record['name']}`: `{' '.join(record['targets']) or 'dvc.yaml'}` on "
+             f"{record['base'][:7]}, {done} of {len(record['points'])} points done.",
+             "", "| point | -S | status | attempts | worker | s | " + " | ".join(columns) + " |",
+             "|---" * (6 + len(columns)) + "|"]
+    for p in record["points"]:
+        m = p.get("metrics") or {}
+        values = [_fmt((m.get(section) or {}).get(key)) for section, key, _ in SUMMARY]
+        sets = ", ".join(f"{k}={v}" for k, v in p["sets"][len(record.get("common", [])):])
+        lines.append("| " + " | ".join([p["name"], sets, p["status"], str(p["attempts"]),
+                                        p.get("worker") or "–", _fmt(p.get("seconds"), 0), *values]) + " |")
+    summary = record.get("summary") or {}
+    if summary:
+        lines += ["", "| metric | n | mean | 95% interval | min | max |", "|---|---|---|---|---|---|"]
+        for column, s in summary.items():
+            lines.append(f"| {column} | {s['n']} | {s['mean']:.2f} | "
+                         f"[{s['ci95_low']:.2f}, {s['ci95_high']:.2f}] | {s['min']:.2f} | {s['max']:.2f} |")
+    return "\n".join(lines)
+
+
+def figure(record: dict[str, Any], path: Path) -> Path | None:
+    """Each finished point's 30-game transfer (its own 95% interval as a bar) and the sweep's mean
+    with its 95% interval; None if no point reports a transfer."""
+    done = [p for p in record["points"] if p["status"] == "done"
+            and (p.get("metrics") or {}).get("evaluate", {}).get("transfer_mean_reward") is not None]
+    if not done:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(max(4.0, 0.7 * len(done) + 2.5), 3.6))
+    xs = list(range(len(done)))
+    ys = [p["metrics"]["evaluate"]["transfer_mean_reward"] for p in done]
+    errs = [p["metrics"]["evaluate"].get("transfer_ci95") or 0.0 for p in done]
+    ax.errorbar(xs, ys, yerr=errs, fmt="o", color="tab:green", capsize=3,
+                label="each point (30 games, 95% CI)")
+    s = (record.get("summary") or {}).get("transfer (30 games)")
+    if s:
+        ax.axhline(s["mean"], color="black", lw=1, label=f"mean {s['mean']:.2f}")
+        ax.axhspan(s["ci95_low"], s["ci95_high"], color="black", alpha=0.12, label="95% interval of the mean")
+    ax.set_xticks(xs, [p["name"].removeprefix(record["name"] + "-") for p in done], rotation=30, ha="right")
+    ax.set_ylabel("transfer reward, Q_S(G_T(s))")
+    ax.set_title(f"sweep {record['name']}")
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=120)
+    plt.close(fig)
+    return path
+
+
+def with_metrics(record: dict[str, Any], experiments: Path = EXPERIMENTS) -> dict[str, Any]:
+    """The record with each finished point's correspondence and evaluate metrics, from the
+    snapshot that `ktrl.report collect` wrote for it, and the summary over them."""
+    for p in record["points"]:
+        snap = experiments / f"{p['name']}.json"
+        if p["status"] == "done" and snap.is_file():
+            data = json.loads(snap.read_text())
+            p["metrics"] = {"correspondence": data.get("correspondence"), "evaluate": data.get("evaluate")}
+    record["summary"] = summarize(record)
+    return record
+
+
+def write(record: dict[str, Any], root: Path = SWEEPS) -> list[Path]:
+    """metrics/sweeps/NAME.json, NAME.md, NAME.png and each failed point's log; the paths written."""
+    name = record["name"]
+    paths = []
+    for p in record["points"]:
+        if p["status"] == "failed" and p.get("log") is not None:
+            log = root / name / f"{p['name']}.log"
+            with atomic_path(log) as tmp:
+                tmp.write_text(p["log"])
+            p["log_file"] = str(log)
+            paths.append(log)
+    write_json(root / f"{name}.json", {k: v for k, v in record.items()} | {
+        "points": [{k: v for k, v in p.items() if k != "log"} for p in record["points"]]})
+    with atomic_path(root / f"{name}.md") as tmp:
+        tmp.write_text(table(record) + "\n")
+    paths += [root / f"{name}.json", root / f"{name}.md"]
+    png = figure(record, root / f"{name}.png")
+    return paths + ([png] if png else [])
+
+
+def read(name: str, root: Path = SWEEPS) -> dict[str, Any]:
+    path = root / f"{name}.json"
+    if not path.is_file():
+        raise KtError(f"{path}: no such sweep (run `python -m ktrl.sweep run {name} ...` first)")
+    return json.loads(path.read_text())
