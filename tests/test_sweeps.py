@@ -10,7 +10,19 @@ from pathlib import Path
 import pytest
 
 from ktrl.errors import KtError
-from ktrl.sweeps import check_keys, interval, parse_assignment, points, read, summarize, table, write
+from ktrl.sweeps import (
+    check_keys,
+    grid_figure,
+    interval,
+    paper_note,
+    parse_assignment,
+    points,
+    read,
+    summarize,
+    table,
+    task_of,
+    write,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -92,3 +104,27 @@ def test_the_summary_leaves_failed_points_out_and_the_record_keeps_their_logs(tm
     assert (tmp_path / "s.png") in paths and (tmp_path / "s.png").read_bytes()[:4] == b"\x89PNG"
     with pytest.raises(KtError, match="no such sweep"):
         read("other", tmp_path)
+
+
+def test_the_lambda_grid_figure_has_a_panel_per_lambda_m_and_the_paper_s_cells(tmp_path: Path):
+    task = task_of([("correspondence.steps", "600")], ROOT / "params.yaml")
+    assert task == {"env.game": "pong", "target.transform": "rot90", "correspondence.generator": "rotation"}
+    assert paper_note(task, {"lambda_cyc": "0", "lambda_q": "0", "lambda_m": "0"}) == "paper: -21 (GAN)"
+    assert paper_note(task, {"lambda_cyc": "10", "lambda_q": "0", "lambda_m": "0"}) == "paper: -21 (CycleGAN)"
+    assert paper_note(task, {"lambda_cyc": "0", "lambda_q": "0", "lambda_m": "10"}) == "paper: about +20"
+    assert paper_note(task, {"lambda_cyc": "1", "lambda_q": "1", "lambda_m": "1"}) is None
+    assert paper_note({**task, "target.transform": "hflip"}, {"lambda_cyc": "0", "lambda_q": "0",
+                                                              "lambda_m": "0"}) is None
+    grid = [["lambda_cyc", ["0", "1", "10"]], ["lambda_q", ["0", "1"]], ["lambda_m", ["0", "1", "10"]]]
+    pts = points("grid", [(k, v) for k, v in grid], [])
+    assert len(pts) == 18
+    def transfer(p):  # lambda_m carries the rotation
+        return {"evaluate": {"transfer_mean_reward": 20.0 if p.sets[2][1] == "10" else -21.0}}
+
+    record = {"name": "grid", "base": "0" * 40, "targets": ["evaluate"], "grid": grid, "task": task,
+              "points": [{"name": p.name, "sets": [list(s) for s in p.sets], "attempts": 1,
+                          "status": "done" if i else "failed",
+                          "metrics": transfer(p)}
+                         for i, p in enumerate(pts)]}
+    assert grid_figure(record, tmp_path / "g.png").read_bytes()[:4] == b"\x89PNG"
+    assert grid_figure({**record, "grid": grid[:1]}, tmp_path / "h.png") is None

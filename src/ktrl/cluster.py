@@ -146,14 +146,16 @@ def _ray():
 
 
 def run_sweep(points: list[Point], job: Job, address: str | None = None, retries: int = 1,
-              pull_cache: bool = True, root: Path = Path(".")) -> dict[str, Any]:
+              pull_cache: bool = True, meta: dict[str, Any] | None = None,
+              root: Path = Path(".")) -> dict[str, Any]:
     """Every point on the cluster at `address` (None: a local one on this machine's CPUs); each
-    finished point pulled into `root` and snapshotted into metrics/experiments/; the sweep's record."""
+    finished point pulled into `root` and snapshotted into metrics/experiments/; the sweep's record
+    (`meta` added to it: how the points were made)."""
     ray = _ray()
     sha = publish_base(job, root)
     record: dict[str, Any] = {
         "name": job.sweep, "base": sha, "targets": list(job.targets), "git_remote": job.git_remote,
-        "dvc_remote": job.dvc_remote, "retries": retries,
+        "dvc_remote": job.dvc_remote, "retries": retries, **(meta or {}),
         "points": [{"name": p.name, "sets": [list(s) for s in p.sets], "status": "pending", "attempts": 0}
                    for p in points]}
     by_name = {p["name"]: p for p in record["points"]}

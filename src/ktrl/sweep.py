@@ -17,9 +17,9 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ktrl import sweeps
 from ktrl.cluster import Job, run_sweep
 from ktrl.errors import KtError
-from ktrl.sweeps import check_keys, parse_assignment, points, read, table, with_metrics, write
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -53,23 +53,23 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     try:
         if args.command == "show":
-            print(table(read(args.name)))
+            print(sweeps.table(sweeps.read(args.name)))
             return
-        common = [tuple(parse_assignment(t, "--set")) for t in args.set]
-        if any(len(v) != 1 for _, v in common):
-            raise KtError("--set takes one value: KEY=VALUE")
-        pts = points(args.name, [parse_assignment(g, "--grid") for g in args.grid], args.seeds,
-                     [(k, v[0]) for k, v in common], args.seed_key)
-        check_keys(pts)
+        sets = [sweeps.parse_setting(t) for t in args.set]
+        grid = [sweeps.parse_assignment(g, "--grid") for g in args.grid]
+        pts = sweeps.points(args.name, grid, args.seeds, sets, args.seed_key)
+        sweeps.check_keys(pts)
         if args.cpus_per_point < 1 or args.retries < 0:
             raise KtError("--cpus-per-point must be >= 1 and --retries >= 0")
         job = Job(sweep=args.name, git_remote=args.git_remote, dvc_remote=args.dvc_remote,
                   targets=tuple(args.target), cpus=args.cpus_per_point, workdir=args.workdir)
-        record = run_sweep(pts, job, address=args.address, retries=args.retries, pull_cache=not args.no_cache)
-        record["common"] = [list(c) for c in ((k, v[0]) for k, v in common)]
-        for path in write(with_metrics(record)):
+        meta = {"grid": [[k, v] for k, v in grid], "seed_key": args.seed_key, "seeds": args.seeds,
+                "common": [list(c) for c in sets], "task": sweeps.task_of(sets)}
+        record = run_sweep(pts, job, address=args.address, retries=args.retries,
+                           pull_cache=not args.no_cache, meta=meta)
+        for path in sweeps.write(sweeps.with_metrics(record)):
             print(path)
-        print(table(record))
+        print(sweeps.table(record))
         failed = [p for p in record["points"] if p["status"] != "done"]
         if failed:
             print(f"error: {len(failed)} of {len(record['points'])} points failed: "

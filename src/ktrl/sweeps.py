@@ -30,6 +30,7 @@ SUMMARY = (("evaluate", "transfer_mean_reward", "transfer (30 games)"),
 _T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160,
          2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056,
          2.052, 2.048, 2.045, 2.042)
+TASK_KEYS = ("env.game", "target.transform", "correspondence.generator")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 
 
@@ -55,6 +56,14 @@ def parse_assignment(text: str, option: str) -> tuple[str, list[str]]:
     if not sep or not key or not values:
         raise KtError(f"{option} {text!r}: expected KEY=VALUE[,VALUE...]")
     return key, values.split(",")
+
+
+def parse_setting(text: str) -> tuple[str, str]:
+    """`KEY=VALUE` of --set, the value whole (it may hold commas: `target.shift=[6,-4]`)."""
+    key, sep, value = text.partition("=")
+    if not sep or not key or not value:
+        raise KtError(f"--set {text!r}: expected KEY=VALUE")
+    return key, value
 
 
 def points(sweep: str, grid: list[tuple[str, list[str]]], seeds: list[int],
@@ -175,6 +184,92 @@ def figure(record: dict[str, Any], path: Path) -> Path | None:
     return path
 
 
+def task_of(sets: list[tuple[str, str]], params: Path = Path("params.yaml")) -> dict[str, str]:
+    """The task a sweep runs on: TASK_KEYS of params.yaml, as `sets` (the common -S values) leave them."""
+    data = yaml.safe_load(params.read_text())
+    task = {}
+    for key in TASK_KEYS:
+        node: Any = data
+        for part in key.split("."):
+            node = node.get(part) if isinstance(node, dict) else None
+        task[key] = str(node)
+    task.update({k: v for k, v in sets if k in TASK_KEYS})
+    return task
+
+
+def paper_note(task: dict[str, str], values: dict[str, str]) -> str | None:
+    """What the paper reports for this cell of the lambda grid of Experiment 2 (the rotation
+    generator on Pong rotated 90 degrees), where it reports anything."""
+    if (task.get("env.game"), task.get("target.transform"), task.get("correspondence.generator")) != \
+            ("pong", "rot90", "rotation"):
+        return None
+    try:
+        cyc, q, m = (float(values[k]) for k in ("lambda_cyc", "lambda_q", "lambda_m"))
+    except (KeyError, ValueError):
+        return None
+    if q == m == 0:
+        return "paper: -21 (CycleGAN)" if cyc > 0 else "paper: -21 (GAN)"
+    if cyc == q == 0 and m == 10:
+        return "paper: about +20"
+    return None
+
+
+def grid_figure(record: dict[str, Any], path: Path) -> Path | None:
+    """The mean 30-game transfer of each cell of a grid of two or three keys: the first key down,
+    the second across, one panel per value of the third (other keys and seeds averaged); each
+    cell with its value, its number of points and what the paper reports there. None for a sweep
+    of fewer than two grid keys."""
+    grid = record.get("grid") or []
+    if len(grid) < 2:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    (rk, rows), (ck, cols) = grid[0], grid[1]
+    panels = grid[2] if len(grid) > 2 else [None, [None]]
+    pk, pvals = panels
+    task = record.get("task") or {}
+    fig, axes = plt.subplots(1, len(pvals), figsize=(3.2 * len(pvals) + 1.0, 3.6), squeeze=False,
+                             layout="constrained")
+    image = None
+    for ax, pv in zip(axes[0], pvals, strict=True):
+        cells = [[[] for _ in cols] for _ in rows]
+        failed = set()
+        for p in record["points"]:
+            sets = dict(p["sets"])
+            if pk is not None and sets.get(pk) != pv:
+                continue
+            at = (rows.index(sets[rk]), cols.index(sets[ck]))
+            transfer = ((p.get("metrics") or {}).get("evaluate") or {}).get("transfer_mean_reward")
+            if p["status"] == "done" and transfer is not None:
+                cells[at[0]][at[1]].append(transfer)
+            elif p["status"] == "failed":
+                failed.add(at)
+        means = [[sum(c) / len(c) if c else float("nan") for c in row] for row in cells]
+        image = ax.imshow(means, cmap="RdYlGn", vmin=-21, vmax=21)
+        for i, row in enumerate(cells):
+            for j, c in enumerate(row):
+                values = {rk: rows[i], ck: cols[j], **({pk: pv} if pk else {})}
+                note = paper_note(task, values)
+                text = (f"{means[i][j]:.1f}" + (f" (n={len(c)})" if len(c) > 1 else "") if c
+                        else "failed" if (i, j) in failed else "no run")
+                ax.text(j, i, text + (f"\n{note}" if note else ""), ha="center", va="center", fontsize=6.5)
+        ax.set_xticks(range(len(cols)), cols)
+        ax.set_yticks(range(len(rows)), rows)
+        ax.set_xlabel(ck)
+        ax.set_ylabel(rk)
+        ax.set_title(f"{pk} = {pv}" if pk else record["name"], fontsize=9)
+    fig.colorbar(image, ax=list(axes[0]), label="transfer reward (30 games)", shrink=0.9)
+    fig.suptitle(f"sweep {record['name']}: {task.get('target.transform', '')} "
+                 f"{task.get('correspondence.generator', '')}", fontsize=9)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=120)
+    plt.close(fig)
+    return path
+
+
 def with_metrics(record: dict[str, Any], experiments: Path = EXPERIMENTS) -> dict[str, Any]:
     """The record with each finished point's correspondence and evaluate metrics, from the
     snapshot that `ktrl.report collect` wrote for it, and the summary over them."""
@@ -188,7 +283,8 @@ def with_metrics(record: dict[str, Any], experiments: Path = EXPERIMENTS) -> dic
 
 
 def write(record: dict[str, Any], root: Path = SWEEPS) -> list[Path]:
-    """metrics/sweeps/NAME.json, NAME.md, NAME.png and each failed point's log; the paths written."""
+    """metrics/sweeps/NAME.json, NAME.md, NAME.png, NAME_grid.png for a grid of two keys or more,
+    and each failed point's log; the paths written."""
     name = record["name"]
     paths = []
     for p in record["points"]:
@@ -203,8 +299,8 @@ def write(record: dict[str, Any], root: Path = SWEEPS) -> list[Path]:
     with atomic_path(root / f"{name}.md") as tmp:
         tmp.write_text(table(record) + "\n")
     paths += [root / f"{name}.json", root / f"{name}.md"]
-    png = figure(record, root / f"{name}.png")
-    return paths + ([png] if png else [])
+    pngs = [figure(record, root / f"{name}.png"), grid_figure(record, root / f"{name}_grid.png")]
+    return paths + [png for png in pngs if png]
 
 
 def read(name: str, root: Path = SWEEPS) -> dict[str, Any]:
