@@ -16,10 +16,19 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from ktrl import sweeps
 from ktrl.cluster import Job, run_sweep
 from ktrl.errors import KtError
+
+
+def _absolute(url: str) -> str:
+    """A remote given as a local path, made absolute: a worker runs in a directory of its own."""
+    scp_like = ":" in url.split("/", 1)[0] and not Path(url).exists()  # host:path
+    if "://" in url or scp_like:
+        return url
+    return str(Path(url).resolve())
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -61,8 +70,9 @@ def main(argv: list[str] | None = None) -> None:
         sweeps.check_keys(pts)
         if args.cpus_per_point < 1 or args.retries < 0:
             raise KtError("--cpus-per-point must be >= 1 and --retries >= 0")
-        job = Job(sweep=args.name, git_remote=args.git_remote, dvc_remote=args.dvc_remote,
-                  targets=tuple(args.target), cpus=args.cpus_per_point, workdir=args.workdir)
+        job = Job(sweep=args.name, git_remote=_absolute(args.git_remote),
+                  dvc_remote=_absolute(args.dvc_remote), targets=tuple(args.target),
+                  cpus=args.cpus_per_point, workdir=args.workdir)
         meta = {"grid": [[k, v] for k, v in grid], "seed_key": args.seed_key, "seeds": args.seeds,
                 "common": [list(c) for c in sets], "task": sweeps.task_of(sets)}
         record = run_sweep(pts, job, address=args.address, retries=args.retries,
