@@ -90,6 +90,12 @@ def test_a_sweep_runs_on_two_workers_and_reports_a_failed_point(repo: Path, tmp_
     assert (repo / "metrics/sweeps/cp.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "cp-seed0" in out.stdout and "95% interval" in out.stdout
 
+    # The same sweep again: both points are on the git remote already, pulled and not run.
+    again = _sweep(repo, remotes, ray_cluster, "cp", "--seeds", "0", "1")
+    assert again.returncode == 0 and "0 points to run" in again.stdout, again.stdout + again.stderr
+    kept = {p["name"]: p for p in read_json(repo / "metrics/sweeps/cp.json")["points"]}
+    assert all(p["reused"] and p["node"] == points[n]["node"] for n, p in kept.items())
+
     # A value the stages refuse: retried once, then reported with its log.
     bad = _sweep(repo, remotes, ray_cluster, "bad", "--grid", "correspondence.steps=-1", "--retries", "1")
     assert bad.returncode == 1, bad.stdout + bad.stderr

@@ -137,6 +137,14 @@ def publish_base(job: Job, root: Path = Path(".")) -> str:
     return sha
 
 
+def finished_on_remote(job: Job, sha: str, root: Path = Path(".")) -> set[str]:
+    """The experiments based on `sha` that the git remote already holds (DVC keeps an experiment
+    as refs/exps/<sha[:2]>/<sha[2:]>/<name>)."""
+    prefix = f"refs/exps/{sha[:2]}/{sha[2:]}/"
+    refs = _git(["ls-remote", job.git_remote, f"{prefix}*"], root)
+    return {line.split("\t", 1)[1].removeprefix(prefix) for line in refs.splitlines() if "\t" in line}
+
+
 def _ray():
     try:
         import ray
@@ -145,14 +153,34 @@ def _ray():
     return ray
 
 
+def _pull(job: Job, name: str, pull_cache: bool, entry: dict[str, Any], out: dict[str, Any], root: Path,
+          reused: bool = False) -> None:
+    """`dvc exp pull` of one finished point into `root`; its record entry updated."""
+    cache = ["-r", REMOTE] if pull_cache else ["--no-cache"]
+    pull = _dvc(["exp", "pull", "-f", *cache, job.git_remote, name], root)
+    if pull.returncode != 0:
+        entry.update(status="failed", log=out["log"] + pull.stdout + pull.stderr,
+                     error=f"dvc exp pull: {(pull.stderr.strip().splitlines() or [''])[-1]}")
+        print(f"  {name}: finished, but {entry['error']}", flush=True)
+        return
+    entry.update(status="done", error=None, reused=reused,
+                 **{k: out[k] for k in ("worker", "node", "seconds") if k in out})
+    entry.pop("log", None)
+    print(f"  {name}: " + ("already on the git remote, pulled" if reused else
+                           f"done on {out['worker']} in {out['seconds']:.0f} s"), flush=True)
+
+
 def run_sweep(points: list[Point], job: Job, address: str | None = None, retries: int = 1,
-              pull_cache: bool = True, meta: dict[str, Any] | None = None,
+              pull_cache: bool = True, meta: dict[str, Any] | None = None, rerun: bool = False,
               root: Path = Path(".")) -> dict[str, Any]:
     """Every point on the cluster at `address` (None: a local one on this machine's CPUs); each
     finished point pulled into `root` and snapshotted into metrics/experiments/; the sweep's record
-    (`meta` added to it: how the points were made)."""
+    (`meta` added to it: how the points were made). A point that the git remote already holds for
+    this commit is pulled, not run again, unless `rerun`: a sweep that was stopped goes on where it
+    stopped."""
     ray = _ray()
     sha = publish_base(job, root)
+    kept = set() if rerun else finished_on_remote(job, sha, root) & {p.name for p in points}
     record: dict[str, Any] = {
         "name": job.sweep, "base": sha, "targets": list(job.targets), "git_remote": job.git_remote,
         "dvc_remote": job.dvc_remote, "retries": retries, **(meta or {}),
@@ -165,9 +193,12 @@ def run_sweep(points: list[Point], job: Job, address: str | None = None, retries
         # Ray reruns a point whose worker was lost; a point whose commands failed is resubmitted
         # here, so that each attempt and its log are counted.
         task = ray.remote(run_point).options(num_cpus=job.cpus, max_retries=retries)
-        pending = {task.remote(p, job): p for p in points}
-        print(f"sweep {job.sweep}: {len(points)} points on {ray.cluster_resources().get('CPU', 0):.0f} CPUs, "
-              f"{job.cpus} per point", flush=True)
+        pending = {task.remote(p, job): p for p in points if p.name not in kept}
+        print(f"sweep {job.sweep}: {len(pending)} points to run on "
+              f"{ray.cluster_resources().get('CPU', 0):.0f} CPUs, {job.cpus} per point"
+              + (f"; {len(kept)} already on the git remote" if kept else ""), flush=True)
+        for name in sorted(kept):
+            _pull(job, name, pull_cache, by_name[name], {"log": ""}, root, reused=True)
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             point = pending.pop(ready[0])
@@ -187,17 +218,7 @@ def run_sweep(points: list[Point], job: Job, address: str | None = None, retries
                     print(f"  {point.name}: failed after {entry['attempts']} attempts: {entry['error']}",
                           flush=True)
                 continue
-            pull = _dvc(["exp", "pull", "-f", *(["-r", REMOTE] if pull_cache else ["--no-cache"]),
-                         job.git_remote, point.name], root)
-            if pull.returncode != 0:
-                entry.update(status="failed", log=out["log"] + pull.stdout + pull.stderr,
-                             error=f"dvc exp pull: {(pull.stderr.strip().splitlines() or [''])[-1]}")
-                print(f"  {point.name}: ran, but {entry['error']}", flush=True)
-                continue
-            entry.update(status="done", worker=out["worker"], node=out["node"], seconds=out["seconds"],
-                         error=None)
-            entry.pop("log", None)
-            print(f"  {point.name}: done on {out['worker']} in {out['seconds']:.0f} s", flush=True)
+            _pull(job, point.name, pull_cache, entry, out, root)
     finally:
         ray.shutdown()
     done = {p["name"] for p in record["points"] if p["status"] == "done"}

@@ -55,6 +55,8 @@ def main(argv: list[str] | None = None) -> None:
                    help="CPUs each point takes, and torch's threads in it (default 1)")
     r.add_argument("--retries", type=int, default=1, help="times a failed point is run again (default 1)")
     r.add_argument("--workdir", default=None, help="where a worker clones the repository (default: its temp)")
+    r.add_argument("--rerun", action="store_true",
+                   help="run every point, also those the git remote already holds for this commit")
     r.add_argument("--no-cache", action="store_true",
                    help="pull only the points' git refs (metrics, params), not their outputs")
     s = sub.add_parser("show", help="print a sweep's table")
@@ -75,8 +77,10 @@ def main(argv: list[str] | None = None) -> None:
                   cpus=args.cpus_per_point, workdir=args.workdir)
         meta = {"grid": [[k, v] for k, v in grid], "seed_key": args.seed_key, "seeds": args.seeds,
                 "common": [list(c) for c in sets], "task": sweeps.task_of(sets)}
+        earlier = sweeps.read(args.name) if (sweeps.SWEEPS / f"{args.name}.json").is_file() else None
         record = run_sweep(pts, job, address=args.address, retries=args.retries,
-                           pull_cache=not args.no_cache, meta=meta)
+                           pull_cache=not args.no_cache, meta=meta, rerun=args.rerun)
+        sweeps.keep_earlier(record, earlier)
         for path in sweeps.write(sweeps.with_metrics(record)):
             print(path)
         print(sweeps.table(record))

@@ -303,6 +303,17 @@ def write(record: dict[str, Any], root: Path = SWEEPS) -> list[Path]:
     return paths + [png for png in pngs if png]
 
 
+def keep_earlier(record: dict[str, Any], earlier: dict[str, Any] | None) -> dict[str, Any]:
+    """A point pulled from the git remote rather than run keeps what the earlier record of the same
+    sweep said of its run (attempts, worker, node, seconds)."""
+    before = {p["name"]: p for p in (earlier or {}).get("points", []) if p.get("status") == "done"}
+    for p in record["points"]:
+        if p.get("reused") and p["name"] in before:
+            p.update({k: before[p["name"]][k] for k in ("attempts", "worker", "node", "seconds")
+                      if k in before[p["name"]]})
+    return record
+
+
 def read(name: str, root: Path = SWEEPS) -> dict[str, Any]:
     path = root / f"{name}.json"
     if not path.is_file():
