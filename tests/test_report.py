@@ -73,6 +73,9 @@ def test_report_renders_figures_and_the_readme_table(tmp_path, monkeypatch):
            "| 0.98 |")
     assert row in table
     assert "| exp1 | pong | identity | resnet | 1, 1, 1 | 19.0 | 800 |" in table
+    # Only the headline experiments go into the README; metrics/results.md has them all.
+    assert "| affine+intensity |" not in table and "Every experiment (1 more)" in table
+    assert "| affine+intensity |" in (m / "results.md").read_text()
     assert "| cartpole | CartPole-v1 | signed_permutation | linear | 0, 0, 100 | 500.0 | 500 | – |" in table
     assert "Fine-tuning on CartPole-v1 through a signed_permutation (experiment cartpole)" in table
     assert "| from scratch | – | – | 80,000 |" in table

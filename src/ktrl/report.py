@@ -5,7 +5,8 @@
     python -m ktrl.report render    metrics/figures/report/*.png, the results table in
                                     metrics/results.md and the frame experiments' ablation table
                                     in metrics/ablation.md
-    python -m ktrl.report readme    metrics/results.md into README.md, between its result markers
+    python -m ktrl.report readme    the default run's and the headline experiments' rows into
+                                    README.md, between its result markers
     python -m ktrl.report           render, then readme
     python -m ktrl.report collect   snapshot every named DVC experiment (`dvc exp show --json`)
                                     into metrics/experiments/<name>.json, committed with git
@@ -51,6 +52,12 @@ G_TARGET = "models/g_target.pt"
 ARMS = (("transfer", "Q_S∘C, C fixed (transfer)", "tab:green"),
         ("naive", "Q_S without C (naive fine-tune)", "tab:orange"), ("scratch", "from scratch", "tab:gray"))
 
+# The rows of README.md's table beside the default run: the paper's experiments and the vector-state
+# one (metrics/results.md has every experiment and every sweep).
+HEADLINE = ("cartpole", "exp1", "exp1-fw-800", "exp2-gan", "exp2-cyclegan", "exp2-resnet", "exp2-rr-fw",
+            "affine-rot90", "affint-rot90-invert-joint")
+
+PAPER_GENERATORS = ("rotation", "resnet", "resnet_rotation", None)  # None: an older snapshot
 # The paper's figures, read off by DESIGN.md: best reward of Q_S(G_T(s)) on the target.
 PAPER = {
     ("identity", "all lambdas 1"): "about +19 within about 8k steps",
@@ -223,6 +230,7 @@ def results_table(rows: list[dict[str, Any]]) -> str:
         transfer = (f"{_fmt(e.get('transfer_mean_reward'))} ± {_fmt(e.get('transfer_ci95'))}"
                     if e else "–")
         paper = ("– (the paper shows Atari only)" if is_vector(p)
+                 else "– (not in the paper)" if p.get("correspondence.generator") not in PAPER_GENERATORS
                  else PAPER.get((str(p.get("target.transform")), label), "–"))
         lines.append("| " + " | ".join([
             r["name"], str(p.get("env.game") or "pong"), str(p.get("target.transform")),
@@ -410,16 +418,31 @@ def write_readme_table(text: str, readme: Path = README) -> None:
         tmp.write_text(f"{head}{START}\n{text}\n{END}{tail}")
 
 
-def render() -> list[Path]:
-    """The figures, metrics/results.md and metrics/ablation.md; the paths written."""
-    rows = load_rows()
-    paths = render_figures(rows)
+def _tables(rows: list[dict[str, Any]]) -> str:
+    """The results table of `rows`, then the fine-tuning tables of the default run and of each
+    vector-state experiment that has its own."""
     table = results_table(rows) + "\n\n" + finetune_table()
     for r in rows:
         if is_vector(r["params"]) and r.get("finetune"):
             table += "\n\n" + finetune_table(r["finetune"], f"{r['params'].get('env.game')} through a "
                                                            f"{r['params'].get('target.transform')} "
                                                            f"(experiment {r['name']})")
+    return table
+
+
+def readme_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The default run and the HEADLINE experiments, in HEADLINE's order."""
+    by_name = {r["name"]: r for r in rows}
+    default = [r for r in rows if r["name"].startswith("default")]
+    return default + [by_name[n] for n in HEADLINE if n in by_name]
+
+
+def render() -> list[Path]:
+    """The figures, metrics/results.md (every experiment, then every sweep) and metrics/ablation.md;
+    the paths written."""
+    rows = load_rows()
+    paths = render_figures(rows)
+    table = _tables(rows)
     for path in sorted(SWEEPS.glob("*.json")):  # each sweep's points and summary (ktrl.sweep)
         table += "\n\n" + sweep_table(json.loads(path.read_text()))
     with atomic_path(RESULTS) as tmp:
@@ -430,10 +453,17 @@ def render() -> list[Path]:
 
 
 def write_readme(results: Path = RESULTS, readme: Path = README) -> Path:
-    """The results table of metrics/results.md into README.md."""
+    """The results table of the default run and the HEADLINE experiments into README.md, with a
+    pointer to metrics/results.md (rendered first: `render`), which has them all."""
     if not results.is_file():
         raise KtError(f"{results}: not found (run `dvc repro report` or `python -m ktrl.report render`)")
-    write_readme_table(results.read_text().rstrip("\n"), readme)
+    rows = load_rows()
+    others = len(rows) - len(readme_rows(rows))
+    text = _tables(readme_rows(rows))
+    if others or list(SWEEPS.glob("*.json")):
+        text += (f"\n\nEvery experiment ({others} more) and every sweep's table: "
+                 f"[{results.as_posix()}]({results.as_posix()}).")
+    write_readme_table(text, readme)
     return readme
 
 
