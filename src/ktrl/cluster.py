@@ -13,6 +13,7 @@ extra: `pip install -e '.[cluster]'`. docs/sweeps.md: several machines, and what
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import shutil
 import socket
@@ -40,11 +41,17 @@ class Job:
     dvc_remote: str
     targets: tuple[str, ...] = ()
     cpus: int = 1
+    gpus: float = 0.0
     workdir: str | None = None
+    base: str = ""  # the commit every point runs on, set by the driver when it publishes it
 
     @property
     def base_ref(self) -> str:
         return f"refs/sweeps/{self.sweep}"
+
+    def exp_ref(self, name: str) -> str:
+        """The git ref DVC keeps the experiment `name` of this base under."""
+        return f"refs/exps/{self.base[:2]}/{self.base[2:]}/{name}"
 
 
 class PointFailed(Exception):
@@ -85,19 +92,30 @@ def run_point(point: Point, job: Job) -> dict[str, Any]:
     start, log = time.perf_counter(), []
     work = Path(tempfile.mkdtemp(prefix=f"ktrl-{point.name}-", dir=job.workdir))
     env = _env(job.cpus)
+    repo = work / "repo"
     try:
         _run(["git", "init", "-q", "repo"], work, log, env)
-        repo = work / "repo"
         for cmd in (["git", "remote", "add", "origin", job.git_remote],
                     ["git", "fetch", "-q", "origin", job.base_ref],
-                    ["git", "checkout", "-q", "FETCH_HEAD"],
-                    ["git", "config", "user.name", "ktrl sweep"],
+                    ["git", "checkout", "-q", "FETCH_HEAD"]):
+            _run(cmd, repo, log, env)
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True).stdout
+        if head.strip() != job.base:  # the sweep's ref was pushed again, from another commit
+            raise RuntimeError(f"{job.base_ref} is at {head.strip()[:12]}, not the sweep's {job.base[:12]}")
+        for cmd in (["git", "config", "user.name", "ktrl sweep"],
                     ["git", "config", "user.email", "ktrl-sweep@localhost"],
                     ["dvc", "remote", "add", "--local", "-f", "-d", REMOTE, job.dvc_remote],
                     ["dvc", "pull", "-q", "--allow-missing"],
-                    ["dvc", "exp", "run", "--temp", "-n", point.name, *point.flags(), *job.targets],
-                    ["dvc", "exp", "push", "-f", "origin", point.name]):
+                    ["dvc", "exp", "run", "--temp", "-n", point.name, *point.flags(), *job.targets]):
             _run(cmd, repo, log, env)
+        try:
+            _run(["dvc", "exp", "push", "-f", "origin", point.name], repo, log, env)
+        except RuntimeError:
+            # The ref may be on the remote without its outputs: take it away, or a later run of
+            # the sweep would count the point as finished.
+            subprocess.run(["git", "push", "-q", "origin", "--delete", job.exp_ref(point.name)], cwd=repo,
+                           capture_output=True)
+            raise
     except (RuntimeError, OSError) as e:
         log.append(f"{e}\n")
         raise PointFailed(point.name, "".join(log)[-LOG_TAIL:]) from None
@@ -137,10 +155,9 @@ def publish_base(job: Job, root: Path = Path(".")) -> str:
     return sha
 
 
-def finished_on_remote(job: Job, sha: str, root: Path = Path(".")) -> set[str]:
-    """The experiments based on `sha` that the git remote already holds (DVC keeps an experiment
-    as refs/exps/<sha[:2]>/<sha[2:]>/<name>)."""
-    prefix = f"refs/exps/{sha[:2]}/{sha[2:]}/"
+def finished_on_remote(job: Job, root: Path = Path(".")) -> set[str]:
+    """The experiments based on the sweep's commit that the git remote already holds."""
+    prefix = job.exp_ref("")
     refs = _git(["ls-remote", job.git_remote, f"{prefix}*"], root)
     return {line.split("\t", 1)[1].removeprefix(prefix) for line in refs.splitlines() if "\t" in line}
 
@@ -151,6 +168,16 @@ def _ray():
     except ImportError:
         raise KtError("ray is not installed: pip install -e '.[cluster]'") from None
     return ray
+
+
+def _check_fits(ray, job: Job) -> None:
+    """Refuse a point larger than every node: Ray would wait for it forever."""
+    nodes = [n.get("Resources", {}) for n in ray.nodes() if n.get("Alive")]
+    if not any(r.get("CPU", 0) >= job.cpus and r.get("GPU", 0) >= job.gpus for r in nodes):
+        biggest = max(nodes, key=lambda r: r.get("CPU", 0), default={})
+        asked = f"--cpus-per-point {job.cpus}" + (f" --gpus-per-point {job.gpus:g}" if job.gpus else "")
+        raise KtError(f"{asked}: no node of the cluster has that much (the largest: "
+                      f"{biggest.get('CPU', 0):.0f} CPUs, {biggest.get('GPU', 0):.0f} GPUs)")
 
 
 def _pull(job: Job, name: str, pull_cache: bool, entry: dict[str, Any], out: dict[str, Any], root: Path,
@@ -180,7 +207,8 @@ def run_sweep(points: list[Point], job: Job, address: str | None = None, retries
     stopped."""
     ray = _ray()
     sha = publish_base(job, root)
-    kept = set() if rerun else finished_on_remote(job, sha, root) & {p.name for p in points}
+    job = dataclasses.replace(job, base=sha)
+    kept = set() if rerun else finished_on_remote(job, root) & {p.name for p in points}
     record: dict[str, Any] = {
         "name": job.sweep, "base": sha, "targets": list(job.targets), "git_remote": job.git_remote,
         "dvc_remote": job.dvc_remote, "retries": retries, **(meta or {}),
@@ -190,9 +218,10 @@ def run_sweep(points: list[Point], job: Job, address: str | None = None, retries
     ray.init(address=address, log_to_driver=False, include_dashboard=False,
              **({} if address else {"num_cpus": os.cpu_count()}))
     try:
+        _check_fits(ray, job)
         # Ray reruns a point whose worker was lost; a point whose commands failed is resubmitted
         # here, so that each attempt and its log are counted.
-        task = ray.remote(run_point).options(num_cpus=job.cpus, max_retries=retries)
+        task = ray.remote(run_point).options(num_cpus=job.cpus, num_gpus=job.gpus, max_retries=retries)
         pending = {task.remote(p, job): p for p in points if p.name not in kept}
         print(f"sweep {job.sweep}: {len(pending)} points to run on "
               f"{ray.cluster_resources().get('CPU', 0):.0f} CPUs, {job.cpus} per point"

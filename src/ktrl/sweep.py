@@ -53,6 +53,8 @@ def main(argv: list[str] | None = None) -> None:
                    help="the Ray cluster (host:port of its head, or auto); default: a local one")
     r.add_argument("--cpus-per-point", type=int, default=1,
                    help="CPUs each point takes, and torch's threads in it (default 1)")
+    r.add_argument("--gpus-per-point", type=float, default=0.0,
+                   help="GPUs Ray reserves for each point (default 0; a fraction shares one)")
     r.add_argument("--retries", type=int, default=1, help="times a failed point is run again (default 1)")
     r.add_argument("--workdir", default=None, help="where a worker clones the repository (default: its temp)")
     r.add_argument("--rerun", action="store_true",
@@ -70,11 +72,12 @@ def main(argv: list[str] | None = None) -> None:
         grid = [sweeps.parse_assignment(g, "--grid") for g in args.grid]
         pts = sweeps.points(args.name, grid, args.seeds, sets, args.seed_key)
         sweeps.check_keys(pts)
-        if args.cpus_per_point < 1 or args.retries < 0:
-            raise KtError("--cpus-per-point must be >= 1 and --retries >= 0")
+        if args.cpus_per_point < 1 or args.gpus_per_point < 0 or args.retries < 0:
+            raise KtError("--cpus-per-point must be >= 1, --gpus-per-point and --retries >= 0")
         job = Job(sweep=args.name, git_remote=_absolute(args.git_remote),
                   dvc_remote=_absolute(args.dvc_remote), targets=tuple(args.target),
-                  cpus=args.cpus_per_point, workdir=args.workdir)
+                  cpus=args.cpus_per_point, gpus=args.gpus_per_point,
+                  workdir=str(Path(args.workdir).resolve()) if args.workdir else None)
         meta = {"grid": [[k, v] for k, v in grid], "seed_key": args.seed_key, "seeds": args.seeds,
                 "common": [list(c) for c in sets], "task": sweeps.task_of(sets)}
         earlier = sweeps.read(args.name) if (sweeps.SWEEPS / f"{args.name}.json").is_file() else None

@@ -26,10 +26,12 @@ SUMMARY = (("evaluate", "transfer_mean_reward", "transfer (30 games)"),
            ("correspondence", "best_eval_reward", "best eval"),
            ("correspondence", "final_eval_reward", "final eval"),
            ("correspondence", "wall_seconds", "correspondence wall s"))
-# Student's t, two-sided 95%, by degrees of freedom (1..30); beyond 30 the normal 1.96 is close.
+# Student's t, two-sided 95%, by degrees of freedom: 1..30, then 40, 60 and 120 (a df between two
+# of these takes the smaller df's value, the wider interval); beyond 120 the normal 1.96.
 _T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160,
          2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056,
          2.052, 2.048, 2.045, 2.042)
+_T975_LARGE = ((40, 2.021), (60, 2.000), (120, 1.980))
 TASK_KEYS = ("env.game", "target.transform", "correspondence.generator")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 
@@ -98,6 +100,15 @@ def check_keys(pts: list[Point], params: Path = Path("params.yaml")) -> None:
             node = node[part]
 
 
+def t975(df: int) -> float:
+    """Student's t quantile for a two-sided 95% interval at `df` degrees of freedom."""
+    if df <= len(_T975):
+        return _T975[df - 1]
+    if df > _T975_LARGE[-1][0]:
+        return 1.96
+    return min(t for d, t in ((len(_T975), _T975[-1]), *_T975_LARGE) if d <= df)
+
+
 def interval(values: list[float]) -> dict[str, float | int]:
     """Mean, the 95% interval of the mean (Student's t), min and max of `values`."""
     n = len(values)
@@ -105,7 +116,7 @@ def interval(values: list[float]) -> dict[str, float | int]:
     half = 0.0
     if n > 1:
         std = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1))
-        half = (_T975[n - 2] if n - 1 <= len(_T975) else 1.96) * std / math.sqrt(n)
+        half = t975(n - 1) * std / math.sqrt(n)
     return {"n": n, "mean": mean, "ci95_low": mean - half, "ci95_high": mean + half,
             "min": min(values), "max": max(values)}
 
@@ -155,7 +166,7 @@ def figure(record: dict[str, Any], path: Path) -> Path | None:
     """Each finished point's 30-game transfer (its own 95% interval as a bar) and the sweep's mean
     with its 95% interval; None if no point reports a transfer."""
     done = [p for p in record["points"] if p["status"] == "done"
-            and (p.get("metrics") or {}).get("evaluate", {}).get("transfer_mean_reward") is not None]
+            and ((p.get("metrics") or {}).get("evaluate") or {}).get("transfer_mean_reward") is not None]
     if not done:
         return None
     import matplotlib
