@@ -96,6 +96,10 @@ def test_a_sweep_runs_on_two_workers_and_reports_a_failed_point(repo: Path, tmp_
     kept = {p["name"]: p for p in read_json(repo / "metrics/sweeps/cp.json")["points"]}
     assert all(p["reused"] and p["node"] == points[n]["node"] for n, p in kept.items())
 
+    # A point bigger than every node would wait forever: refused before anything is submitted.
+    big = _sweep(repo, remotes, ray_cluster, "big", "--seeds", "0", "--cpus-per-point", "2")
+    assert big.returncode == 2 and "--cpus-per-point 2: no node of the cluster has that much" in big.stderr
+
     # A value the stages refuse: retried once, then reported with its log.
     bad = _sweep(repo, remotes, ray_cluster, "bad", "--grid", "correspondence.steps=-1", "--retries", "1")
     assert bad.returncode == 1, bad.stdout + bad.stderr
