@@ -6,6 +6,7 @@ failed with its log, and the command exits non-zero."""
 from __future__ import annotations
 
 import json
+import secrets
 import socket
 import subprocess
 import sys
@@ -20,7 +21,7 @@ from ktrl.presets import PRESETS, apply
 
 TINY_CARTPOLE = {
     "device": "cpu",
-    "source.total_steps": 2048, "source.eval_games": 4, "source.eval_envs": 4, "source.curve_every": 1024,
+    "source.total_steps": 2048, "source.eval_games": 20, "source.eval_envs": 10, "source.curve_every": 1024,
     "source.pqn.num_envs": 8, "source.pqn.rollout_steps": 16, "source.pqn.minibatches": 2,
     "memory.transitions": 400, "memory.num_envs": 4,
     "env_model.epochs": 1,
@@ -37,9 +38,15 @@ def _free_port() -> int:
 
 
 @pytest.fixture
-def ray_cluster(tmp_path: Path) -> Iterator[str]:
-    """A head node and a second node, one CPU each; the address to connect to."""
+def ray_cluster(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[str]:
+    """A head node and a second node, one CPU each, sharing a fresh authentication token (Ray's
+    token authentication is on by default: every node and driver needs the cluster's token); the
+    address to connect to."""
     ray = str(Path(sys.executable).parent / "ray")
+    token = tmp_path / "ray_auth_token"
+    token.write_text(secrets.token_hex(32))
+    monkeypatch.setenv("RAY_AUTH_TOKEN_PATH", str(token))  # the nodes, the driver and its workers
+    monkeypatch.delenv("RAY_AUTH_TOKEN", raising=False)
     port = _free_port()
     address = f"127.0.0.1:{port}"
     common = ["--num-cpus", "1", "--disable-usage-stats"]
@@ -84,7 +91,8 @@ def test_a_sweep_runs_on_two_workers_and_reports_a_failed_point(repo: Path, tmp_
     for name in exps:
         ev = exps[name]["metrics/evaluate.json"]["data"]
         assert ev["games"] == 4 and ev["transfer_mean_reward"] > 0
-        assert read_json(repo / f"metrics/experiments/{name}.json")["evaluate"] == ev
+        snapshot = read_json(repo / f"metrics/experiments/{name}.json")["evaluate"]
+        assert {k: v for k, v in snapshot.items() if v is not None} == ev  # dvc exp show drops nulls
     assert record["summary"]["transfer (30 games)"]["n"] == 2
     assert "| transfer (30 games) | 2 |" in (repo / "metrics/sweeps/cp.md").read_text()
     assert (repo / "metrics/sweeps/cp.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
