@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import secrets
+import shutil
 import socket
 import subprocess
 import sys
@@ -42,7 +43,7 @@ def ray_cluster(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[str
     """A head node and a second node, one CPU each, sharing a fresh authentication token (Ray's
     token authentication is on by default: every node and driver needs the cluster's token); the
     address to connect to."""
-    ray = str(Path(sys.executable).parent / "ray")
+    ray = shutil.which("ray", path=str(Path(sys.executable).parent)) or shutil.which("ray") or "ray"
     token = tmp_path / "ray_auth_token"
     token.write_text(secrets.token_hex(32))
     monkeypatch.setenv("RAY_AUTH_TOKEN_PATH", str(token))  # the nodes, the driver and its workers
