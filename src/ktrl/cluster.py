@@ -20,6 +20,7 @@ import socket
 import subprocess
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -199,12 +200,14 @@ def _pull(job: Job, name: str, pull_cache: bool, entry: dict[str, Any], out: dic
 
 def run_sweep(points: list[Point], job: Job, address: str | None = None, retries: int = 1,
               pull_cache: bool = True, meta: dict[str, Any] | None = None, rerun: bool = False,
+              on_update: Callable[[dict[str, Any]], None] = lambda record: None,
               root: Path = Path(".")) -> dict[str, Any]:
     """Every point on the cluster at `address` (None: a local one on this machine's CPUs); each
     finished point pulled into `root` and snapshotted into metrics/experiments/; the sweep's record
     (`meta` added to it: how the points were made). A point that the git remote already holds for
     this commit is pulled, not run again, unless `rerun`: a sweep that was stopped goes on where it
-    stopped."""
+    stopped. `on_update(record)` is called whenever a point has finished or failed (each finished
+    point snapshotted first), so that what an interrupted driver had is on disk."""
     ray = _ray()
     sha = publish_base(job, root)
     job = dataclasses.replace(job, base=sha)
@@ -228,6 +231,8 @@ def run_sweep(points: list[Point], job: Job, address: str | None = None, retries
               + (f"; {len(kept)} already on the git remote" if kept else ""), flush=True)
         for name in sorted(kept):
             _pull(job, name, pull_cache, by_name[name], {"log": ""}, root, reused=True)
+            _settled(record, by_name[name], on_update, root)
+        on_update(record)  # every point pending or kept: the record exists from the start
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             point = pending.pop(ready[0])
@@ -246,11 +251,17 @@ def run_sweep(points: list[Point], job: Job, address: str | None = None, retries
                 else:
                     print(f"  {point.name}: failed after {entry['attempts']} attempts: {entry['error']}",
                           flush=True)
+                    _settled(record, entry, on_update, root)
                 continue
             _pull(job, point.name, pull_cache, entry, out, root)
+            _settled(record, entry, on_update, root)
     finally:
         ray.shutdown()
-    done = {p["name"] for p in record["points"] if p["status"] == "done"}
-    if done:
-        collect_experiments(root, rev=sha, out=root, names=done)
     return record
+
+
+def _settled(record: dict[str, Any], entry: dict[str, Any], on_update, root: Path) -> None:
+    """A point has its outcome: snapshot it into metrics/experiments/ if it finished, then report."""
+    if entry["status"] == "done":
+        collect_experiments(root, rev=record["base"], out=root, names={entry["name"]})
+    on_update(record)

@@ -81,10 +81,18 @@ def main(argv: list[str] | None = None) -> None:
         meta = {"grid": [[k, v] for k, v in grid], "seed_key": args.seed_key, "seeds": args.seeds,
                 "common": [list(c) for c in sets], "task": sweeps.task_of(sets)}
         earlier = sweeps.read(args.name) if (sweeps.SWEEPS / f"{args.name}.json").is_file() else None
-        record = run_sweep(pts, job, address=args.address, retries=args.retries,
-                           pull_cache=not args.no_cache, meta=meta, rerun=args.rerun)
-        sweeps.keep_earlier(record, earlier)
-        for path in sweeps.write(sweeps.with_metrics(record)):
+
+        def update(record: dict) -> list[Path]:  # the record on disk after every point
+            return sweeps.write(sweeps.with_metrics(sweeps.keep_earlier(record, earlier)))
+
+        try:
+            record = run_sweep(pts, job, address=args.address, retries=args.retries,
+                               pull_cache=not args.no_cache, meta=meta, rerun=args.rerun, on_update=update)
+        except KeyboardInterrupt:
+            print(f"error: interrupted; what finished is in {sweeps.SWEEPS / args.name}.json, and the same "
+                  "command goes on from there", file=sys.stderr)
+            sys.exit(130)
+        for path in update(record):
             print(path)
         print(sweeps.table(record))
         failed = [p for p in record["points"] if p["status"] != "done"]
