@@ -11,7 +11,7 @@ Geometric (the dihedral group of the square, then two that lose the border):
     transpose      swap the two image axes: out[i, j] = x[j, i] (a mirror in the main diagonal)
     antitranspose  the mirror in the other diagonal: out[i, j] = x[W-1-j, H-1-i]
     zoom           crop the centre (round(H / target.zoom) x round(W / target.zoom)), resize it back to
-                   H x W bilinearly (pixel centres aligned), round to the nearest grey level
+                   H x W bilinearly (pixel centres aligned), round to the nearest grey level (halves up)
     shift          move the picture target.shift = [dx, dy] pixels right and down (negative: left,
                    up); what comes in from outside is the frame's background, its most frequent value
 Appearance:
@@ -170,8 +170,9 @@ def zoom_frames(x: np.ndarray, zoom: float) -> np.ndarray:
     h, w = x.shape[-2:]
     rows = _resize_matrix(h, max(1, round(h / zoom)))
     cols = _resize_matrix(w, max(1, round(w / zoom)))
-    out = np.einsum("ij,...jk,lk->...il", rows, x.astype(np.float64), cols)
-    return np.clip(np.round(out), 0, 255).astype(np.uint8)
+    out = np.matmul(np.matmul(rows, x.astype(np.float64)), cols.T)  # two products: 2 x 84^3 a frame
+    # Halves rounded up, whatever the last bit of the sums (bilinear weights of 1/2 make exact halves).
+    return np.clip(np.floor(out + 0.5 + 1e-9), 0, 255).astype(np.uint8)
 
 
 def background(x: np.ndarray) -> np.ndarray:
