@@ -192,8 +192,7 @@ def _pull(job: Job, name: str, pull_cache: bool, entry: dict[str, Any], out: dic
         print(f"  {name}: finished, but {entry['error']}", flush=True)
         return
     entry.update(status="done", error=None, reused=reused,
-                 **{k: out[k] for k in ("worker", "node", "seconds") if k in out})
-    entry.pop("log", None)
+                 **{k: out[k] for k in ("worker", "node", "seconds", "log") if k in out and out[k]})
     print(f"  {name}: " + ("already on the git remote, pulled" if reused else
                            f"done on {out['worker']} in {out['seconds']:.0f} s"), flush=True)
 

@@ -295,11 +295,11 @@ def with_metrics(record: dict[str, Any], experiments: Path = EXPERIMENTS) -> dic
 
 def write(record: dict[str, Any], root: Path = SWEEPS) -> list[Path]:
     """metrics/sweeps/NAME.json, NAME.md, NAME.png, NAME_grid.png for a grid of two keys or more,
-    and each failed point's log; the paths written."""
+    and the log of each point run by this driver; the paths written."""
     name = record["name"]
     paths = []
     for p in record["points"]:
-        if p["status"] == "failed" and p.get("log") is not None:
+        if p.get("log"):  # what the point's worker ran and printed, failed or not
             log = root / name / f"{p['name']}.log"
             with atomic_path(log) as tmp:
                 tmp.write_text(p["log"])
