@@ -8,7 +8,7 @@ experiment run on a Ray cluster (ktrl.cluster), and the summary of the sweep (kt
 `run` runs every point as `dvc exp run --temp` on a worker of the cluster (docs/sweeps.md: how to
 set one up over several machines), pulls the points it finished, snapshots them into
 metrics/experiments/<point>.json and writes metrics/sweeps/NAME.json, NAME.md and NAME.png (each
-point, then each metric's mean, 95% interval, min and max) and each failed point's log. It exits
+point, then each metric's mean, 95% interval, min and max) and each point's log. It exits
 with status 1 when a point failed, after writing all of that.
 """
 

@@ -1,7 +1,7 @@
 """A sweep's points and record: the named experiments that a grid of `-S` values and seeds makes,
 and what a finished sweep wrote, metrics/sweeps/NAME.json (every point: its `-S` values, status,
 attempts, worker, seconds, metrics), NAME.md (every point, then each metric's mean, 95% interval,
-min and max), NAME.png, and a failed point's log in NAME/<point>.log. ktrl.cluster runs the points;
+min and max), NAME.png, NAME_grid.png and each point's log in NAME/<point>.log. ktrl.cluster runs the points;
 ktrl.sweep is the command."""
 
 from __future__ import annotations
