@@ -106,7 +106,8 @@ correspondence:
   beta2: 0.999
   decay_fraction: 0.5
   pool_size: 50
-  angle_candidates: 24  # a start every 15 degrees, at a random offset
+  angle_candidates: 120 # a start every 3 degrees, at a random offset: L_M's minimum at the right
+                        #   angle is about 4.5 degrees wide (docs/correspondence.md)
   search_batch: 128
   eval_every: 200
   eval_at_start: false  # true: also evaluate G_T right after the search (update 0); a structured
