@@ -328,6 +328,16 @@ def parse(cls: type[T], data: Any, where: str) -> T:
     return cls(**values)
 
 
+def lookup(data: Any, dotted: str) -> Any:
+    """The value at a dotted key (`correspondence.steps`) of a params mapping; KeyError if absent."""
+    node = data
+    for part in dotted.split("."):
+        if not isinstance(node, dict) or part not in node:
+            raise KeyError(dotted)
+        node = node[part]
+    return node
+
+
 def read_yaml(path: str | Path) -> Any:
     """Read a YAML file, with a one-line error for a missing or malformed file."""
     p = Path(path)

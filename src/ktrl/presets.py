@@ -13,7 +13,7 @@ import copy
 from pathlib import Path
 from typing import Any
 
-from ktrl.config import Params, parse, read_yaml
+from ktrl.config import Params, lookup, parse, read_yaml
 from ktrl.formats.registry import check_params
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -71,12 +71,12 @@ def apply(params: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
     """A copy of the params mapping with dotted keys overridden; an unknown key is refused."""
     out = copy.deepcopy(params)
     for dotted, value in overrides.items():
-        node = out
-        *path, last = dotted.split(".")
-        for key in path:
-            node = node[key]
-        if last not in node:
-            raise KeyError(f"{dotted}: not a params key")
+        parent, _, last = dotted.rpartition(".")
+        try:
+            node = lookup(out, parent) if parent else out
+            lookup(node, last)
+        except KeyError:
+            raise KeyError(f"{dotted}: not a params key") from None
         node[last] = value
     return out
 

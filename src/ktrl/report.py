@@ -36,6 +36,7 @@ from ktrl.formats.registry import game_format
 from ktrl.io import atomic_path, write_json
 from ktrl.sweeps import SWEEPS
 from ktrl.sweeps import table as sweep_table
+from ktrl.tables import cell, markdown
 
 METRICS = Path("metrics")
 EXPERIMENTS = METRICS / "experiments"
@@ -194,14 +195,6 @@ def _label(params: dict[str, Any]) -> str:
     return ("ResNet, " + kind) if resnet else kind
 
 
-def _fmt(x: Any, digits: int = 1) -> str:
-    if x is None:
-        return "–"
-    if isinstance(x, float):
-        return f"{x:.{digits}f}"
-    return str(x)
-
-
 def load_rows() -> list[dict[str, Any]]:
     """The default run (from metrics/ and params.yaml) and every collected experiment."""
     import yaml
@@ -220,26 +213,24 @@ def load_rows() -> list[dict[str, Any]]:
 
 
 def results_table(rows: list[dict[str, Any]]) -> str:
-    head = ("| run | task | target | generator | lambdas (cyc, q, m) | best eval reward | at step "
-            "| angle | transfer reward (30 games) ± 95% CI | transfer ratio | wall s | paper |\n"
-            "|---|---|---|---|---|---|---|---|---|---|---|---|")
-    lines = [head]
+    header = ["run", "task", "target", "generator", "lambdas (cyc, q, m)", "best eval reward", "at step",
+              "angle", "transfer reward (30 games) ± 95% CI", "transfer ratio", "wall s", "paper"]
+    cells = []
     for r in rows:
         p, c, e = r["params"], r.get("correspondence") or {}, r.get("evaluate") or {}
         label = _label(p)
-        transfer = (f"{_fmt(e.get('transfer_mean_reward'))} ± {_fmt(e.get('transfer_ci95'))}"
+        transfer = (f"{cell(e.get('transfer_mean_reward'))} ± {cell(e.get('transfer_ci95'))}"
                     if e else "–")
         paper = ("– (the paper shows Atari only)" if is_vector(p)
                  else "– (not in the paper)" if p.get("correspondence.generator") not in PAPER_GENERATORS
                  else PAPER.get((str(p.get("target.transform")), label), "–"))
-        lines.append("| " + " | ".join([
+        cells.append([
             r["name"], str(p.get("env.game") or "pong"), str(p.get("target.transform")),
             str(p.get("correspondence.generator")),
-            f"{_fmt(p.get('lambda_cyc'), 0)}, {_fmt(p.get('lambda_q'), 0)}, {_fmt(p.get('lambda_m'), 0)}",
-            _fmt(c.get("best_eval_reward")), _fmt(c.get("best_step")),
-            _fmt(c.get("angle_degrees")) if c.get("angle_degrees") is not None else "–",
-            transfer, _fmt(e.get("transfer_ratio"), 2), _fmt(c.get("wall_seconds"), 0), paper]) + " |")
-    return "\n".join(lines)
+            f"{cell(p.get('lambda_cyc'), 0)}, {cell(p.get('lambda_q'), 0)}, {cell(p.get('lambda_m'), 0)}",
+            cell(c.get("best_eval_reward")), cell(c.get("best_step")), cell(c.get("angle_degrees")),
+            transfer, cell(e.get("transfer_ratio"), 2), cell(c.get("wall_seconds"), 0), paper])
+    return "\n".join(markdown(header, cells))
 
 
 def _option(key: str, value: Any) -> str:
@@ -250,25 +241,25 @@ def _option(key: str, value: Any) -> str:
 def ablation_table(rows: list[dict[str, Any]]) -> str:
     """The frame-task experiments as an ablation: each row a named experiment, every param it sets
     beyond the table's own columns, its updates, wall time, best eval and 30-game transfer."""
-    lines = ["| experiment | target | generator | lambdas (cyc, q, m) | other params | updates | wall s "
-             "| best eval (5 games) at step | transfer (30 games) ± 95% CI |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    header = ["experiment", "target", "generator", "lambdas (cyc, q, m)", "other params", "updates",
+              "wall s", "best eval (5 games) at step", "transfer (30 games) ± 95% CI"]
+    cells = []
     for r in rows:
         p, c, e = r["params"], r.get("correspondence") or {}, r.get("evaluate") or {}
         if is_vector(p) or r["name"].startswith("default"):
             continue
         others = ", ".join(_option(k, v) for k, v in sorted(p.items())
                            if k not in PARAM_KEYS and v is not None)
-        transfer = (f"{_fmt(e.get('transfer_mean_reward'))} ± {_fmt(e.get('transfer_ci95'))}"
+        transfer = (f"{cell(e.get('transfer_mean_reward'))} ± {cell(e.get('transfer_ci95'))}"
                     if e else "–")
-        best = (f"{_fmt(c.get('best_eval_reward'))} at {_fmt(c.get('best_step'))}"
+        best = (f"{cell(c.get('best_eval_reward'))} at {cell(c.get('best_step'))}"
                 if c.get("best_eval_reward") is not None else "–")
-        lines.append("| " + " | ".join([
+        cells.append([
             r["name"], str(p.get("target.transform")), str(p.get("correspondence.generator")),
-            f"{_fmt(p.get('lambda_cyc'), 0)}, {_fmt(p.get('lambda_q'), 0)}, {_fmt(p.get('lambda_m'), 0)}",
-            others or "–", _fmt(c.get("steps") or p.get("correspondence.steps")),
-            _fmt(c.get("wall_seconds"), 0), best, transfer]) + " |")
-    return "\n".join(lines)
+            f"{cell(p.get('lambda_cyc'), 0)}, {cell(p.get('lambda_q'), 0)}, {cell(p.get('lambda_m'), 0)}",
+            others or "–", cell(c.get("steps") or p.get("correspondence.steps")),
+            cell(c.get("wall_seconds"), 0), best, transfer])
+    return "\n".join(markdown(header, cells))
 
 
 def finetune_table(f: dict[str, Any] | None = None, task: str = "rotated Pong") -> str:
@@ -278,17 +269,18 @@ def finetune_table(f: dict[str, Any] | None = None, task: str = "rotated Pong") 
         if not path.is_file():
             return ""
         f = json.loads(path.read_text())
-    lines = [f"Fine-tuning on {task}, {f['budget_steps']:,} agent steps per arm, threshold "
-             f"{f['threshold']:g} (mean of the last {f['window_games']} games):", "",
-             "| arm | first 20 games | last 20 games | steps to threshold |", "|---|---|---|---|"]
+    cells = []
     for arm, name in (("transfer", "Q_S∘C, C fixed (transfer)"), ("naive", "Q_S without C (naive)"),
                       ("scratch", "from scratch")):
         steps = f.get(f"steps_to_threshold_{arm}")
-        lines.append(f"| {name} | {_fmt(f.get(f'first_window_reward_{arm}'))} | "
-                     f"{_fmt(f.get(f'final_window_reward_{arm}'))} | "
-                     f"{f'{steps:,}' if steps is not None else 'not reached'} |")
+        cells.append([name, cell(f.get(f"first_window_reward_{arm}")),
+                      cell(f.get(f"final_window_reward_{arm}")),
+                      f"{steps:,}" if steps is not None else "not reached"])
+    lines = [f"Fine-tuning on {task}, {f['budget_steps']:,} agent steps per arm, threshold "
+             f"{f['threshold']:g} (mean of the last {f['window_games']} games):", "",
+             *markdown(["arm", "first 20 games", "last 20 games", "steps to threshold"], cells)]
     red = f.get("training_time_reduction")
-    lines += ["", f"training_time_reduction = 1 - transfer / scratch = **{_fmt(red, 3)}**"
+    lines += ["", f"training_time_reduction = 1 - transfer / scratch = **{cell(red, 3)}**"
               + (" (scratch censored at the budget: a lower bound)" if f.get("scratch_censored") else "")]
     return "\n".join(lines)
 

@@ -16,8 +16,10 @@ from typing import Any
 
 import yaml
 
+from ktrl.config import lookup
 from ktrl.errors import KtError
 from ktrl.io import atomic_path, write_json
+from ktrl.tables import cell, markdown
 
 SWEEPS = Path("metrics/sweeps")
 EXPERIMENTS = Path("metrics/experiments")
@@ -93,11 +95,10 @@ def check_keys(pts: list[Point], params: Path = Path("params.yaml")) -> None:
     by the stages, as in any `dvc exp run`."""
     data = yaml.safe_load(params.read_text())
     for key, _ in pts[0].sets:
-        node: Any = data
-        for part in key.split("."):
-            if not isinstance(node, dict) or part not in node:
-                raise KtError(f"{key}: not a key of {params}")
-            node = node[part]
+        try:
+            lookup(data, key)
+        except KeyError:
+            raise KtError(f"{key}: not a key of {params}") from None
 
 
 def t975(df: int) -> float:
@@ -133,32 +134,25 @@ def summarize(record: dict[str, Any]) -> dict[str, dict[str, float | int]]:
     return out
 
 
-def _fmt(x: Any, digits: int = 2) -> str:
-    if x is None:
-        return "–"
-    return f"{x:.{digits}f}" if isinstance(x, float) else str(x)
-
-
 def table(record: dict[str, Any]) -> str:
     """Every point of the sweep, then one line per summarised metric."""
     columns = [c for _, _, c in SUMMARY]
     done = sum(p["status"] == "done" for p in record["points"])
-    lines = [f"Sweep `{record['name']}`: `{' '.join(record['targets']) or 'dvc.yaml'}` on "
-             f"{record['base'][:7]}, {done} of {len(record['points'])} points done.",
-             "", "| point | -S | status | attempts | worker | s | " + " | ".join(columns) + " |",
-             "|---" * (6 + len(columns)) + "|"]
+    cells = []
     for p in record["points"]:
         m = p.get("metrics") or {}
-        values = [_fmt((m.get(section) or {}).get(key)) for section, key, _ in SUMMARY]
+        values = [cell((m.get(section) or {}).get(key), 2) for section, key, _ in SUMMARY]
         sets = ", ".join(f"{k}={v}" for k, v in p["sets"][len(record.get("common", [])):])
-        lines.append("| " + " | ".join([p["name"], sets, p["status"], str(p["attempts"]),
-                                        p.get("worker") or "–", _fmt(p.get("seconds"), 0), *values]) + " |")
+        cells.append([p["name"], sets, p["status"], str(p["attempts"]), p.get("worker") or "–",
+                      cell(p.get("seconds"), 0), *values])
+    lines = [f"Sweep `{record['name']}`: `{' '.join(record['targets']) or 'dvc.yaml'}` on "
+             f"{record['base'][:7]}, {done} of {len(record['points'])} points done.", "",
+             *markdown(["point", "-S", "status", "attempts", "worker", "s", *columns], cells)]
     summary = record.get("summary") or {}
     if summary:
-        lines += ["", "| metric | n | mean | 95% interval | min | max |", "|---|---|---|---|---|---|"]
-        for column, s in summary.items():
-            lines.append(f"| {column} | {s['n']} | {s['mean']:.2f} | "
-                         f"[{s['ci95_low']:.2f}, {s['ci95_high']:.2f}] | {s['min']:.2f} | {s['max']:.2f} |")
+        lines += ["", *markdown(["metric", "n", "mean", "95% interval", "min", "max"], (
+            [column, str(s["n"]), f"{s['mean']:.2f}", f"[{s['ci95_low']:.2f}, {s['ci95_high']:.2f}]",
+             f"{s['min']:.2f}", f"{s['max']:.2f}"] for column, s in summary.items()))]
     return "\n".join(lines)
 
 
@@ -200,10 +194,10 @@ def task_of(sets: list[tuple[str, str]], params: Path = Path("params.yaml")) -> 
     data = yaml.safe_load(params.read_text())
     task = {}
     for key in TASK_KEYS:
-        node: Any = data
-        for part in key.split("."):
-            node = node.get(part) if isinstance(node, dict) else None
-        task[key] = str(node)
+        try:
+            task[key] = str(lookup(data, key))
+        except KeyError:
+            task[key] = "None"
     task.update({k: v for k, v in sets if k in TASK_KEYS})
     return task
 
