@@ -217,11 +217,17 @@ def main() -> None:
     if args.only == "play":
         play_lines(params, args.seconds)
         return
+    ceiling = {}
     for n in sorted({1, cfg.pqn.num_envs}):
-        rate = env_steps_per_second(params, n, args.seconds / 2)
-        print(f"env only, {n:3d} envs, random actions : {rate:8.0f} agent steps/s")
+        ceiling[n] = env_steps_per_second(params, n, args.seconds / 2)
+        print(f"env only, {n:3d} envs, random actions : {ceiling[n]:8.0f} agent steps/s")
+
+    def of_ceiling(rate: float) -> str:
+        n = cfg.pqn.num_envs
+        return f"{rate:8.0f} agent steps/s, {rate / ceiling[n]:.2f} of the {n}-env ceiling"
+
     print(f"pqn learning ({cfg.pqn.num_envs} envs)          : "
-          f"{learning_steps_per_second(params, 'pqn', args.seconds):8.0f} agent steps/s")
+          f"{of_ceiling(learning_steps_per_second(params, 'pqn', args.seconds))}")
     fmt = state_format(params.env)
     if "rotation" in fmt.generators:
         with fmt.open_envs(params.env, 1, 0) as probe:
@@ -233,7 +239,7 @@ def main() -> None:
             return MappedEnvs(envs, rotation, torch.device("cpu"), fmt)
 
         print(f"pqn fine-tuning through G_T (rotation)  : "
-              f"{learning_steps_per_second(params, 'pqn', args.seconds, through_g):8.0f} agent steps/s")
+              f"{of_ceiling(learning_steps_per_second(params, 'pqn', args.seconds, through_g))}")
     print(f"dqn learning (1 env, update every {cfg.dqn.train_every})  : "
           f"{learning_steps_per_second(params, 'dqn', args.seconds):8.0f} agent steps/s")
     correspondence_lines(params, args.seconds)
