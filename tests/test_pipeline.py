@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 import yaml
 from conftest import read_json, run
 from PIL import Image
@@ -63,8 +64,14 @@ def _resumed_at(out: subprocess.CompletedProcess, word: str) -> int:
 
 
 def test_repro_then_noop_then_lambda_experiment(repo: Path):
-    first = run(["dvc", "repro"], repo)
+    # As `make repro` runs it: through the stage timer, which passes DVC's output on.
+    first = run([sys.executable, "-m", "ktrl.stage_times", "metrics/repro_times", "--ceiling-seconds",
+                 "0.5", "--", "dvc", "repro"], repo)
     assert _ran(first.stdout) == STAGES
+    times = read_json(repo / "metrics/repro_times.json")
+    assert [s["stage"] for s in times["stages"]] == STAGES
+    assert all(s["seconds"] > 0 for s in times["stages"]) and times["env_ceiling_steps_per_second"] > 0
+    assert times["total_seconds"] == pytest.approx(sum(s["seconds"] for s in times["stages"]), abs=0.2)
     source = read_json(repo / "metrics/source.json")
     for key in ("eval_mean_reward", "eval_games", "env_steps", "wall_seconds"):
         assert key in source
