@@ -246,7 +246,7 @@ def search_start(models: Models, fmt: StateFormat, batch: Batch, q: PreciseQ, en
 
     The losses are not convex in these parameters (L_M on Pong has local minima at 0 and at the
     wrong quarter turn, and a basin of about +-15 degrees around the right one whose floor, where
-    it scores below the wrong turn, is only about 4.5 degrees wide; a reflection is out of reach of
+    it scores below the wrong turn, is only about 4.7 degrees wide; a reflection is out of reach of
     gradient steps), so gradient descent from any single start can stall, and the candidates must
     lie closer together than that floor is wide. Each
     searched layer is set in turn to the candidates of each stage of its search (the rotation:
