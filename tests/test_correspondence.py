@@ -119,6 +119,24 @@ def test_angle_search_finds_the_inverse_of_an_unknown_quarter_turn(kind, lambdas
         assert abs((rotation_of(models.g_s).degrees + found + 180) % 360 - 180) <= 7.5
 
 
+def test_with_l_m_the_only_rl_term_g_s_is_not_scored(monkeypatch):
+    """L_M does not see G_S: where it is the only RL term weighted (the default, lambda_m alone),
+    every G_S candidate ties, so none is scored (the full terms are never computed) and G_S keeps
+    the first candidate."""
+    import ktrl.correspondence as corr
+    from ktrl.formats.frames.generators import rotation_of
+
+    models, opts, pools, batch, q_net, f, weights, cfg = _setup("rotation", {"cyc": 0.0, "q": 0.0, "m": 1.0})
+
+    def never(*args, **kwargs):
+        raise AssertionError("the search computed every term to score G_S")
+
+    monkeypatch.setattr(corr, "generator_terms", never)
+    corr.search_start(models, FRAMES, batch, q_net, f, weights, 24, np.random.default_rng(0))
+    first = np.random.default_rng(0).uniform(0.0, 1.0) * 360.0 / 24
+    assert rotation_of(models.g_s).degrees == pytest.approx(first, abs=1e-4)
+
+
 @pytest.mark.parametrize("kind", ["resnet", "resnet_rotation"])
 @pytest.mark.parametrize("framewise", [False, True])
 def test_a_saved_generator_comes_back_with_its_downsampling(tmp_path, kind, framewise):

@@ -260,14 +260,14 @@ def search_start(models: Models, fmt: StateFormat, batch: Batch, q: PreciseQ, en
     baseline) nothing is searched. Returns the weighted loss of each candidate of G_T's first
     stage.
     """
-    rl = {k: w for k, w in loss.weights.items() if k != "gan"}
-    if candidates <= 1 or sum(rl.values()) == 0.0:
+    rl = {k: w for k, w in loss.weights.items() if k != "gan" and w > 0.0}  # the weighted RL terms
+    if candidates <= 1 or not rl:
         return []
     offset = float(rng.uniform(0.0, 1.0))
     # The cycle terms (cyc, q, f) see only G_S∘G_T: any pair of inverse maps satisfies them, the
     # pair at G_S's starting map best, so G_T is scored on L_M alone where it is weighted.
     # G_S, searched next with G_T fixed, is scored on every RL term.
-    scored = {"g_t": {"m": rl["m"]} if rl.get("m", 0.0) > 0.0 else rl, "g_s": rl}
+    scored = {"g_t": {"m": rl["m"]} if "m" in rl else rl, "g_s": rl}
     first: list[float] = []
 
     def score(weights: dict[str, float], relative: bool) -> float:
