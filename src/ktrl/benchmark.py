@@ -164,6 +164,11 @@ def play_steps_per_second(params: Params, generator: str, changes: dict, cached:
     return steps / (time.perf_counter() - start)
 
 
+def machine() -> str:
+    """The processor's architecture, its cores and torch's version."""
+    return f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}"
+
+
 def cpu_bf16() -> str:
     """Whether this CPU computes bf16 natively or torch emulates it."""
     native = native_bf16()
@@ -209,7 +214,7 @@ def main() -> None:
     params = load_params(args.params)
     torch.set_num_threads(os.cpu_count() or 1)
     cfg = params.source
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
+    print(f"machine: {machine()}, "
           f"game {params.env.game}, network width {cfg.width}, bf16 {cfg.bf16}; CPU bf16 {cpu_bf16()}")
     if args.only == "correspondence":
         correspondence_lines(params, args.seconds)

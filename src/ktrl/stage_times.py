@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import re
 import signal
 import subprocess
@@ -29,7 +28,7 @@ from typing import Any, TextIO
 
 import torch
 
-from ktrl.benchmark import cpu_bf16, env_steps_per_second
+from ktrl.benchmark import cpu_bf16, env_steps_per_second, machine
 from ktrl.io import atomic_path, write_json
 from ktrl.params import load_params
 from ktrl.tables import markdown
@@ -42,8 +41,7 @@ CACHED = re.compile(r"^Stage '([^']+)' is cached - skipping run")  # outputs res
 def stage_times(lines: Iterable[str], out: TextIO | None = None,
                 clock: Callable[[], float] = time.monotonic) -> list[dict[str, Any]]:
     """Each stage that DVC ran, skipped or restored from the run cache, in order, with `seconds`
-    (None for a skipped stage);
-    every line is copied to `out` as it is read."""
+    (None for a skipped stage); every line is copied to `out` as it is read."""
     stages: list[dict[str, Any]] = []
     started: float | None = None
 
@@ -72,9 +70,8 @@ def stage_times(lines: Iterable[str], out: TextIO | None = None,
     return stages
 
 
-def machine() -> str:
-    return (f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
-            f"CUDA {'yes' if torch.cuda.is_available() else 'no'}, CPU bf16 {cpu_bf16()}")
+def about_machine() -> str:
+    return f"{machine()}, CUDA {'yes' if torch.cuda.is_available() else 'no'}, CPU bf16 {cpu_bf16()}"
 
 
 def ceiling(params_path: str, seconds: float) -> tuple[int, float]:
@@ -147,7 +144,7 @@ def main(argv: list[str] | None = None) -> None:
             measured = ceiling(args.params, args.ceiling_seconds)
         except Exception as e:  # the times are what matters; a failed measurement is only reported
             print(f"stage times: no ceiling measured: {e}", file=sys.stderr)
-    for path in write(stages, args.out, machine(), measured, status):
+    for path in write(stages, args.out, about_machine(), measured, status):
         print(f"stage times: {path}", file=sys.stderr)
     sys.exit(status)
 
