@@ -48,7 +48,7 @@ def main(argv: list[str] | None = None) -> None:
     metrics = {"arm": args.arm, "env_steps": result.log.steps, "games": result.log.games,
                "stopped_early": result.log.steps < params.finetune.total_steps,
                "final_window_reward": curve[-1]["reward"] if curve else None,
-               "wall_seconds": round(result.log.seconds, 1),
+               "wall_seconds": round(result.log.seconds, 1), **result.phase_metrics(),
                "input": "G_T(s)" if args.arm == "transfer" else "s"}
     save_qnetwork(args.model, result.net, {"game": params.env.game, "transform": params.target.transform,
                                        **metrics})

@@ -1,4 +1,5 @@
 import io
+import time
 
 from ktrl.progress import LearningLog, Progress
 
@@ -64,3 +65,24 @@ def test_held_counts_games_in_a_row_with_a_full_window_at_the_score_and_survives
     back.restore(log.state())
     assert back.held == log.held == 2
     assert LearningLog(100, 10).held == 0  # without hold nothing is counted
+
+
+def test_phases_add_up_the_wall_time_of_their_blocks_and_survive_a_checkpoint():
+    log = LearningLog(100, 10)
+    for _ in range(2):
+        with log.phase("env"):
+            time.sleep(0.02)
+    try:
+        with log.phase("learn"):
+            time.sleep(0.01)
+            raise RuntimeError("a block that fails still counts")
+    except RuntimeError:
+        pass
+    assert 0.04 <= log.phase_seconds["env"] < 1.0 and 0.01 <= log.phase_seconds["learn"] < 1.0
+    back = LearningLog(100, 10)
+    back.restore(log.state())
+    with back.phase("env"):
+        time.sleep(0.01)
+    assert back.phase_seconds["env"] >= log.phase_seconds["env"] + 0.01
+    assert back.phase_seconds["learn"] == log.phase_seconds["learn"]
+    assert "act" not in back.phase_seconds

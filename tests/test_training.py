@@ -26,12 +26,17 @@ def _weights(net):
 @pytest.mark.parametrize("train", [train_pqn, train_dqn])
 def test_same_seed_same_weights(tmp_path, train):
     params = _params(total_steps=512 if train is train_pqn else 400)
-    nets = []
+    results = []
     for i in range(2):
         rngs = seed_everything(0)  # as the stage does: network initialisation draws from torch's global RNG
         ckpt = Checkpointer("t", {"run": i}, root=tmp_path)
-        nets.append(train(params.source, params.env, 0, rngs, torch.device("cpu"), ckpt, progress=False).net)
-    torch.testing.assert_close(_weights(nets[0]), _weights(nets[1]), rtol=0, atol=0)
+        results.append(train(params.source, params.env, 0, rngs, torch.device("cpu"), ckpt, progress=False))
+    torch.testing.assert_close(_weights(results[0].net), _weights(results[1].net), rtol=0, atol=0)
+    # Where the time went: each phase took some, and together no more than the run.
+    phases = results[0].phase_metrics()
+    assert set(phases) == {"env_seconds", "act_seconds", "learn_seconds"}
+    assert all(s > 0 for s in phases.values())
+    assert sum(phases.values()) <= results[0].log.seconds + 0.15  # each phase is rounded to 0.1 s
 
 
 def test_a_run_stops_once_its_window_has_held_the_threshold(tmp_path):

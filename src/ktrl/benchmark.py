@@ -1,7 +1,8 @@
 """Throughput benchmark: `python -m ktrl.benchmark [--params params.yaml] [--seconds 20]`.
 
 Prints, for the params' environment and networks, the environment-only ceiling (random actions,
-no network), the agent steps/s of each learning algorithm while it learns, in one run, and the
+no network), the agent steps/s of each learning algorithm while it learns (PQN's as a fraction of
+that ceiling, with the share of its time in each phase of the loop), in one run, and the
 updates/s of the correspondence learner for each generator, and the agent steps/s of playing through
 G_T with and without FrameCache.
 """
@@ -53,7 +54,20 @@ def env_steps_per_second(params: Params, num_envs: int, seconds: float) -> float
         return steps / (time.perf_counter() - start)
 
 
-def learning_steps_per_second(params: Params, algo: str, seconds: float, wrap_envs=None) -> float:
+@dataclasses.dataclass(frozen=True)
+class LearningRate:
+    """Agent steps/s while learning, and the share of that wall time in each phase of the loop
+    (env: the environments' steps, a correspondence's mapping included; act: choosing and
+    recording actions; learn: updating Q; the rest is checkpoints and the loop's bookkeeping)."""
+
+    steps_per_second: float
+    shares: dict[str, float]
+
+    def split(self) -> str:
+        return ", ".join(f"{name} {share:.0%}" for name, share in self.shares.items())
+
+
+def learning_steps_per_second(params: Params, algo: str, seconds: float, wrap_envs=None) -> LearningRate:
     """Agent steps/s while learning, over about `seconds` of steady state (set-up excluded);
     `wrap_envs` puts a correspondence between the environments and the agent, as fine-tuning does."""
     cfg = params.source
@@ -67,19 +81,22 @@ def learning_steps_per_second(params: Params, algo: str, seconds: float, wrap_en
         run = dataclasses.replace(cfg, algo="dqn", total_steps=probe, checkpoint_seconds=1e9, dqn=dqn)
         train = train_dqn
     with tempfile.TemporaryDirectory() as tmp:
-        def timed(steps: int) -> float:
+        def timed(steps: int) -> tuple[float, dict[str, float]]:
             start = time.perf_counter()
-            train(dataclasses.replace(run, total_steps=steps), params.env, 0, make_rngs(0),
-                  torch.device("cpu"), Checkpointer("bench", {"s": steps, "t": time.time()}, root=tmp),
-                  progress=False, wrap_envs=wrap_envs)
-            return time.perf_counter() - start
+            ckpt = Checkpointer("bench", {"s": steps, "t": time.time()}, root=tmp)
+            result = train(dataclasses.replace(run, total_steps=steps), params.env, 0, make_rngs(0),
+                           torch.device("cpu"), ckpt, progress=False, wrap_envs=wrap_envs)
+            return time.perf_counter() - start, result.log.phase_seconds
 
         # Two run lengths, so that the fixed set-up (64 emulators start in about 10 s) cancels out.
-        t_short = timed(probe)
-        t_long = timed(2 * probe)
+        t_short, _ = timed(probe)
+        t_long, phases_long = timed(2 * probe)
         extra = max(probe, int(probe * seconds / max(t_long - t_short, 1e-3)))
-        t_longer = timed(2 * probe + extra)
-        return extra / (t_longer - t_long)
+        t_longer, phases_longer = timed(2 * probe + extra)
+        wall = t_longer - t_long
+        shares = {name: (phases_longer.get(name, 0.0) - phases_long.get(name, 0.0)) / wall
+                  for name in ("env", "act", "learn")}
+        return LearningRate(extra / wall, shares)
 
 
 def correspondence_steps_per_second(params: Params, generator: str, seconds: float) -> float:
@@ -227,9 +244,10 @@ def main() -> None:
         ceiling[n] = env_steps_per_second(params, n, args.seconds / 2)
         print(f"env only, {n:3d} envs, random actions : {ceiling[n]:8.0f} agent steps/s")
 
-    def of_ceiling(rate: float) -> str:
+    def of_ceiling(rate: LearningRate) -> str:
         n = cfg.pqn.num_envs
-        return f"{rate:8.0f} agent steps/s, {rate / ceiling[n]:.2f} of the {n}-env ceiling"
+        return (f"{rate.steps_per_second:8.0f} agent steps/s, {rate.steps_per_second / ceiling[n]:.2f} "
+                f"of the {n}-env ceiling ({rate.split()})")
 
     print(f"pqn learning ({cfg.pqn.num_envs} envs)          : "
           f"{of_ceiling(learning_steps_per_second(params, 'pqn', args.seconds))}")
@@ -246,14 +264,14 @@ def main() -> None:
         print(f"pqn fine-tuning through G_T (rotation)  : "
               f"{of_ceiling(learning_steps_per_second(params, 'pqn', args.seconds, through_g))}")
     print(f"dqn learning (1 env, update every {cfg.dqn.train_every})  : "
-          f"{learning_steps_per_second(params, 'dqn', args.seconds):8.0f} agent steps/s")
+          f"{learning_steps_per_second(params, 'dqn', args.seconds).steps_per_second:8.0f} agent steps/s")
     correspondence_lines(params, args.seconds)
     play_lines(params, args.seconds)
     vec = preset_params("cartpole", args.params)
     v, vc = vec.source, vec.correspondence
     print(f"vector states ({vec.env.game}, preset cartpole, MLP {v.mlp_hidden}x2):")
     print(f"  pqn learning ({v.pqn.num_envs} envs)        : "
-          f"{learning_steps_per_second(vec, 'pqn', args.seconds):8.0f} agent steps/s")
+          f"{learning_steps_per_second(vec, 'pqn', args.seconds).steps_per_second:8.0f} agent steps/s")
     for generator in ("linear", "mlp"):
         rate = correspondence_steps_per_second(vec, generator, args.seconds / 2)
         print(f"  correspondence, {generator:6s}, batch {vc.batch_size}: {rate:8.2f} updates/s")

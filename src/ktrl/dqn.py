@@ -86,37 +86,41 @@ def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
             for _ in range(chunk):
                 step_no = c * chunk + _
                 eps = linear_schedule(p.eps_start, p.eps_end, p.eps_decay_steps, step_no)
-                if rng.random() < eps:
-                    action = int(rng.integers(0, n_actions))
-                else:
-                    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
-                        action = int(net(torch.from_numpy(obs).to(device)).argmax(1)[0])
-                step = envs.step(np.array([action]))
-                done = bool(step.terminated[0] | step.truncated[0])
-                memory.add(action, float(np.sign(step.reward[0])), step.final_obs[0] if done else step.obs[0],
-                           bool(step.terminated[0]))
-                filled += 1
-                log.add_games([ret for _, ret, _ in tracker.update(step.reward, np.array([done]))])
-                obs = step.obs
-                if done:
-                    memory.start_game(obs[0])
+                with log.phase("act"):
+                    if rng.random() < eps:
+                        action = int(rng.integers(0, n_actions))
+                    else:
+                        with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+                            action = int(net(torch.from_numpy(obs).to(device)).argmax(1)[0])
+                with log.phase("env"):
+                    step = envs.step(np.array([action]))
+                with log.phase("act"):
+                    done = bool(step.terminated[0] | step.truncated[0])
+                    memory.add(action, float(np.sign(step.reward[0])),
+                               step.final_obs[0] if done else step.obs[0], bool(step.terminated[0]))
+                    filled += 1
+                    log.add_games([ret for _, ret, _ in tracker.update(step.reward, np.array([done]))])
+                    obs = step.obs
+                    if done:
+                        memory.start_game(obs[0])
                 if filled >= p.learning_starts and step_no % p.train_every == 0:
-                    b = memory.sample(p.batch_size, rng)
-                    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
-                        next_max = target(torch.from_numpy(b.next_obs).to(device)).max(1).values.float()
-                    y = td_target(torch.from_numpy(b.reward).to(device), next_max,
-                                  torch.from_numpy(b.terminated).to(device), p.gamma)
-                    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
-                        q = net(torch.from_numpy(b.obs).to(device))
-                    q_a = q.gather(1, torch.from_numpy(b.action).to(device)[:, None]).squeeze(1)
-                    loss = huber_loss(q_a, y)
-                    opt.zero_grad(set_to_none=True)
-                    loss.backward()
-                    opt.step()
-                    loss_val = float(loss.detach())
-                    updates += 1
-                    if updates % p.target_sync == 0:
-                        target.load_state_dict(net.state_dict())
+                    with log.phase("learn"):
+                        b = memory.sample(p.batch_size, rng)
+                        with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+                            next_max = target(torch.from_numpy(b.next_obs).to(device)).max(1).values.float()
+                        y = td_target(torch.from_numpy(b.reward).to(device), next_max,
+                                      torch.from_numpy(b.terminated).to(device), p.gamma)
+                        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+                            q = net(torch.from_numpy(b.obs).to(device))
+                        q_a = q.gather(1, torch.from_numpy(b.action).to(device)[:, None]).squeeze(1)
+                        loss = huber_loss(q_a, y)
+                        opt.zero_grad(set_to_none=True)
+                        loss.backward()
+                        opt.step()
+                        loss_val = float(loss.detach())
+                        updates += 1
+                        if updates % p.target_sync == 0:
+                            target.load_state_dict(net.state_dict())
             log.advance(chunk, eps=eps, loss=loss_val)
             done = c + 1
             saver.after(done)

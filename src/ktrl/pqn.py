@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import sys
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -35,6 +36,61 @@ def _max_q(net: nn.Module, obs: np.ndarray, device: torch.device, bf16: bool) ->
         return net(torch.from_numpy(obs).to(device)).max(1).values.float().cpu()
 
 
+@dataclass
+class Rollout:
+    """What `horizon` steps in `n` environments leave for an update, row t for step t."""
+
+    obs: np.ndarray          # the observations acted on
+    actions: np.ndarray
+    reward: torch.Tensor     # clipped to its sign
+    value: torch.Tensor      # max_a Q(s_t, a) of the states acted in; row `horizon`: the last state's
+    terminated: torch.Tensor
+    cut: torch.Tensor        # the game ended at this step (terminated or truncated)
+    trunc_value: torch.Tensor  # max_a Q of the final state where a game was truncated, else 0
+
+    @classmethod
+    def empty(cls, horizon: int, n: int, obs: np.ndarray) -> Rollout:
+        return cls(np.empty((horizon, n, *obs.shape[1:]), obs.dtype), np.empty((horizon, n), np.int64),
+                   torch.empty(horizon, n), torch.empty(horizon + 1, n),
+                   torch.empty(horizon, n, dtype=torch.bool), torch.empty(horizon, n, dtype=torch.bool),
+                   torch.zeros(horizon, n))
+
+
+def _learn(net: nn.Module, opt: torch.optim.Optimizer, ro: Rollout, last_obs: np.ndarray,
+           cfg: SourceConfig, gen: torch.Generator, device: torch.device) -> float:
+    """One PQN update on a finished rollout: Q(lambda) returns from the values seen while acting
+    (the last row of `ro.value` filled here from `last_obs`), then `epochs` passes of
+    `minibatches` minibatches fitting Q to them. Returns the last minibatch's loss."""
+    p = cfg.pqn
+    horizon, n = ro.actions.shape
+    batch = n * horizon
+    minibatch = max(1, batch // p.minibatches)
+    ro.value[horizon] = _max_q(net, last_obs, device, cfg.bf16)
+    next_value = torch.where(ro.cut, ro.trunc_value, ro.value[1:])
+    next_value = torch.where(ro.terminated, torch.zeros(()), next_value)
+    returns = q_lambda_returns(ro.reward, next_value, ro.cut, p.gamma, p.td_lambda)
+
+    net.train()
+    flat_obs = torch.from_numpy(ro.obs.reshape(batch, *ro.obs.shape[2:]))
+    flat_act = torch.from_numpy(ro.actions.reshape(batch))
+    flat_ret = returns.reshape(batch)
+    loss_val = float("nan")
+    for _ in range(p.epochs):
+        perm = torch.randperm(batch, generator=gen)
+        for i in range(0, batch, minibatch):
+            idx = perm[i:i + minibatch]
+            with _autocast(cfg.bf16):
+                q = net(flat_obs[idx].to(device))
+            q_a = q.gather(1, flat_act[idx].to(device)[:, None]).squeeze(1)
+            loss = 0.5 * (q_a - flat_ret[idx].to(device)).pow(2).mean()
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), p.max_grad_norm)
+            opt.step()
+            loss_val = float(loss.detach())
+    return loss_val
+
+
 def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, device: torch.device,
               ckpt: Checkpointer, progress: bool = True, net: nn.Module | None = None,
               target_task: TargetConfig | None = None,
@@ -47,7 +103,6 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
     n, horizon = p.num_envs, p.rollout_steps
     batch = n * horizon
     num_updates = math.ceil(cfg.total_steps / batch)
-    minibatch = max(1, batch // p.minibatches)
     rng, gen = rngs
 
     fmt = state_format(env_cfg)
@@ -76,13 +131,7 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
     if progress:
         log.start_bar()
 
-    obs_buf = np.empty((horizon, n, *obs.shape[1:]), obs.dtype)
-    act_buf = np.empty((horizon, n), np.int64)
-    rew_buf = torch.empty(horizon, n)
-    val_buf = torch.empty(horizon + 1, n)  # max_a Q(s_t, a) of the states acted in
-    term_buf = torch.empty(horizon, n, dtype=torch.bool)
-    cut_buf = torch.empty(horizon, n, dtype=torch.bool)
-    trunc_val = torch.zeros(horizon, n)
+    ro = Rollout.empty(horizon, n, obs)
     loss_val = float("nan")
     done = start
 
@@ -103,46 +152,29 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
             for group in opt.param_groups:
                 group["lr"] = p.lr * (1.0 - update / num_updates) if p.lr_decay else p.lr
             net.eval()
-            trunc_val.zero_()
+            ro.trunc_value.zero_()
             for t in range(horizon):
-                with torch.no_grad(), _autocast(cfg.bf16):
-                    q = net(torch.from_numpy(obs).to(device)).float().cpu()
-                greedy = q.argmax(1).numpy()
-                explore = rng.random(n) < eps
-                actions = np.where(explore, rng.integers(0, n_actions, n), greedy)
-                step = envs.step(actions)
-                obs_buf[t], act_buf[t], val_buf[t] = obs, actions, q.max(1).values
-                rew_buf[t] = torch.from_numpy(np.sign(step.reward))
-                term_buf[t] = torch.from_numpy(step.terminated)
-                cut_buf[t] = torch.from_numpy(step.terminated | step.truncated)
-                trunc_only = step.truncated & ~step.terminated
-                if trunc_only.any():
-                    trunc_val[t, torch.from_numpy(trunc_only)] = _max_q(
-                        net, step.final_obs[trunc_only], device, cfg.bf16)
-                log.add_games([ret for _, ret, _ in tracker.update(step.reward, cut_buf[t].numpy())])
-                obs = step.obs
-            val_buf[horizon] = _max_q(net, obs, device, cfg.bf16)
-            next_value = torch.where(cut_buf, trunc_val, val_buf[1:])
-            next_value = torch.where(term_buf, torch.zeros(()), next_value)
-            returns = q_lambda_returns(rew_buf, next_value, cut_buf, p.gamma, p.td_lambda)
-
-            net.train()
-            flat_obs = torch.from_numpy(obs_buf.reshape(batch, *obs_buf.shape[2:]))
-            flat_act = torch.from_numpy(act_buf.reshape(batch))
-            flat_ret = returns.reshape(batch)
-            for _ in range(p.epochs):
-                perm = torch.randperm(batch, generator=gen)
-                for i in range(0, batch, minibatch):
-                    idx = perm[i:i + minibatch]
-                    with _autocast(cfg.bf16):
-                        q = net(flat_obs[idx].to(device))
-                    q_a = q.gather(1, flat_act[idx].to(device)[:, None]).squeeze(1)
-                    loss = 0.5 * (q_a - flat_ret[idx].to(device)).pow(2).mean()
-                    opt.zero_grad(set_to_none=True)
-                    loss.backward()
-                    torch.nn.utils.clip_grad_norm_(net.parameters(), p.max_grad_norm)
-                    opt.step()
-                    loss_val = float(loss.detach())
+                with log.phase("act"):
+                    with torch.no_grad(), _autocast(cfg.bf16):
+                        q = net(torch.from_numpy(obs).to(device)).float().cpu()
+                    greedy = q.argmax(1).numpy()
+                    explore = rng.random(n) < eps
+                    actions = np.where(explore, rng.integers(0, n_actions, n), greedy)
+                with log.phase("env"):
+                    step = envs.step(actions)
+                with log.phase("act"):
+                    ro.obs[t], ro.actions[t], ro.value[t] = obs, actions, q.max(1).values
+                    ro.reward[t] = torch.from_numpy(np.sign(step.reward))
+                    ro.terminated[t] = torch.from_numpy(step.terminated)
+                    ro.cut[t] = torch.from_numpy(step.terminated | step.truncated)
+                    trunc_only = step.truncated & ~step.terminated
+                    if trunc_only.any():
+                        ro.trunc_value[t, torch.from_numpy(trunc_only)] = _max_q(
+                            net, step.final_obs[trunc_only], device, cfg.bf16)
+                    log.add_games([ret for _, ret, _ in tracker.update(step.reward, ro.cut[t].numpy())])
+                    obs = step.obs
+            with log.phase("learn"):
+                loss_val = _learn(net, opt, ro, obs, cfg, gen, device)
             log.advance(batch, eps=eps, loss=loss_val)
             done = update + 1
             saver.after(done)

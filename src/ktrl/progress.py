@@ -7,6 +7,8 @@ import math
 import sys
 import time
 from collections import deque
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any, TextIO
 
 from tqdm import tqdm
@@ -82,8 +84,10 @@ class LearningLog:
     """Recent game scores, curve points every `curve_every` steps, and a tqdm bar.
 
     With `hold` (a score), `held` counts the games in a row after which the mean of the last
-    `window` games (a full window) was at least `hold`. `state()` / `restore()` carry it through a
-    checkpoint; wall time adds up across resumes.
+    `window` games (a full window) was at least `hold`. `phase(name)` adds the wall time of a block
+    to `phase_seconds[name]` (where a learner's time goes: stepping the environments, acting,
+    learning). `state()` / `restore()` carry all of it through a checkpoint; wall time adds up
+    across resumes.
     """
 
     def __init__(self, total_steps: int, curve_every: int, window: int = 20, hold: float | None = None):
@@ -99,6 +103,16 @@ class LearningLog:
         self._start = time.monotonic()
         self._next_point = curve_every
         self._bar: Progress | None = None
+        self.phase_seconds: dict[str, float] = {}
+
+    @contextmanager
+    def phase(self, name: str) -> Iterator[None]:
+        """Time the block as part of phase `name`."""
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.phase_seconds[name] = self.phase_seconds.get(name, 0.0) + time.perf_counter() - t0
 
     @property
     def seconds(self) -> float:
@@ -137,7 +151,7 @@ class LearningLog:
     def state(self) -> dict[str, Any]:
         return {"recent": list(self.recent), "curve": list(self.curve), "games": self.games,
                 "steps": self.steps, "seconds": self.seconds, "next_point": self._next_point,
-                "held": self.held}
+                "held": self.held, "phases": dict(self.phase_seconds)}
 
     def restore(self, s: dict[str, Any]) -> None:
         self.recent.extend(s["recent"])
@@ -147,3 +161,4 @@ class LearningLog:
         self._start = time.monotonic()
         self._next_point = s["next_point"]
         self.held = s.get("held", 0)
+        self.phase_seconds = dict(s.get("phases", {}))

@@ -55,5 +55,6 @@ def train_source(params: Params, rngs: Rngs, device: torch.device, ckpt: Checkpo
         "train_seconds": round(train_seconds, 1),
         "wall_seconds": round(wall, 1),
         "steps_per_second": round(result.log.steps / max(train_seconds, 1e-9), 1),
+        **result.phase_metrics(),
     }
     return SourceOutcome(result.net, metrics, result.log.curve)

@@ -19,6 +19,13 @@ class TrainResult:
     net: nn.Module
     log: LearningLog
 
+    def phase_metrics(self) -> dict[str, float]:
+        """Wall seconds spent inside the environments' steps (`env_seconds`, a correspondence's
+        mapping included), choosing actions and recording them (`act_seconds`) and updating Q
+        (`learn_seconds`), over the whole run, resumes included."""
+        return {f"{name}_seconds": round(self.log.phase_seconds.get(name, 0.0), 1)
+                for name in ("env", "act", "learn")}
+
 
 class PeriodicSave:
     """Calls `save` once `seconds` of the log's clock have passed since the last call, and after

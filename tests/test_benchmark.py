@@ -1,0 +1,15 @@
+"""The benchmark's learning rate: measured on a real run, with where its time went."""
+
+from conftest import ROOT
+
+from ktrl.benchmark import learning_steps_per_second
+from ktrl.presets import preset_params
+
+
+def test_learning_rate_comes_with_the_share_of_each_phase_of_the_loop():
+    params = preset_params("cartpole", ROOT / "params.yaml")
+    rate = learning_steps_per_second(params, "pqn", 0.5)
+    assert rate.steps_per_second > 0
+    assert set(rate.shares) == {"env", "act", "learn"}
+    assert all(share > 0 for share in rate.shares.values()) and sum(rate.shares.values()) <= 1.0
+    assert rate.split().startswith("env ") and rate.split().count("%") == 3
