@@ -60,3 +60,68 @@ def test_a_run_stops_once_its_window_has_held_the_threshold(tmp_path):
         assert log.held >= 5 and 25 <= log.games < 60 and log.steps < 20_000
         steps.append(log.steps)
     assert steps[0] == steps[1]
+
+
+def _cartpole(total_steps: int = 20_000) -> Params:
+    from ktrl.presets import PRESETS, apply
+
+    data = apply(tiny_params(), PRESETS["cartpole"])
+    data["source"].update(algo="pqn", total_steps=total_steps, curve_every=256)
+    data["source"]["pqn"].update(num_envs=4, rollout_steps=8)
+    return parse(Params, data, "params.yaml: ")
+
+
+def test_an_eval_stop_evaluates_only_on_a_full_window_at_the_score_and_at_most_every_n_steps():
+    from ktrl.progress import LearningLog
+    from ktrl.training import EvalStop
+
+    answers = iter([[0.0, 2.0], [9.0, 11.0]])
+    calls = []
+
+    def evaluate(net):
+        calls.append(net.training)
+        return next(answers)
+
+    stop, net = EvalStop(every=100, score=5.0, evaluate=evaluate), torch.nn.Linear(1, 1)
+    log = stop.log(1000, 10)
+    log.add_games([9.0] * 19)
+    assert not stop.reached(log, net) and not calls  # 19 games: no full window yet
+    log.add_games([9.0])
+    log.steps = 40
+    assert not stop.reached(log, net)  # evaluated: a mean of 1 does not stop it
+    log.steps = 120
+    assert not stop.reached(log, net) and len(calls) == 1  # 80 steps since: not yet
+    log.steps = 140
+    assert stop.reached(log, net)  # 100 steps since: evaluated again, a mean of 10
+    assert calls == [False, False] and net.training  # evaluated in eval mode, given back as it was
+    assert log.evals == [{"step": 40, "score": 1.0, "games": 2}, {"step": 140, "score": 10.0, "games": 2}]
+    back = LearningLog(1000, 10)
+    back.restore(log.state())
+    assert back.evals == log.evals and back.phase_seconds["eval"] >= 0.0
+
+
+def test_a_source_run_stops_at_the_first_evaluation_that_scores_and_is_the_run_without_the_stop_until_then(
+        tmp_path):
+    """CartPole: every game scores 8 or more, so with stop_score 5 the first evaluation after a
+    full window stops learning. Until then the curve is that of the run without the rule."""
+    import dataclasses
+
+    from ktrl.source import train_source
+
+    base = _cartpole()
+    params = dataclasses.replace(base, source=dataclasses.replace(
+        base.source, stop_every=2048, stop_score=5.0, stop_games=3))
+    outcome = train_source(params, seed_everything(0), torch.device("cpu"),
+                           Checkpointer("stop", {}, root=tmp_path), progress=False)
+    m = outcome.metrics
+    assert m["stopped_early"] and m["env_steps"] < 20_000
+    assert len(m["stop_evaluations"]) == 1 and m["stop_evaluations"][0]["games"] == 3
+    assert m["stop_evaluations"][0]["score"] >= 5.0 and m["eval_seconds"] >= 0.0
+    full = train_source(base, seed_everything(0), torch.device("cpu"),
+                        Checkpointer("full", {}, root=tmp_path), progress=False)
+    assert not full.metrics["stopped_early"] and full.metrics["stop_evaluations"] == []
+    assert "eval_seconds" not in full.metrics
+    drop = ("seconds",)
+    assert [{k: v for k, v in p.items() if k not in drop} for p in outcome.curve] == \
+        [{k: v for k, v in p.items() if k not in drop} for p in full.curve[:len(outcome.curve)]]
+    assert len(full.curve) > len(outcome.curve)

@@ -21,13 +21,13 @@ from ktrl.losses import huber_loss, td_target
 from ktrl.progress import linear_schedule
 from ktrl.replay import ReplayMemory
 from ktrl.runtime import Rngs
-from ktrl.training import NEVER, EarlyStop, PeriodicSave, TrainResult, finish
+from ktrl.training import NEVER, PeriodicSave, Stop, TrainResult, finish
 
 
 def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, device: torch.device,
               ckpt: Checkpointer, progress: bool = True, net: nn.Module | None = None,
               target_task: TargetConfig | None = None,
-              wrap_envs: Callable[[Envs], Envs] | None = None, stop: EarlyStop = NEVER) -> TrainResult:
+              wrap_envs: Callable[[Envs], Envs] | None = None, stop: Stop = NEVER) -> TrainResult:
     """Learn a Q-network on the game, or on `target_task` (the game seen through its transform):
     a new Q-network of the format, or `net` (a pretrained one, to fine-tune; parameters that do
     not require grad stay fixed). `wrap_envs` may put a fixed map between the environments and the agent (a
@@ -80,7 +80,7 @@ def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
 
     with saved_on_interrupt(save):
         for c in range(start, num_chunks):
-            if stop.reached(log):
+            if stop.reached(log, net):
                 save()
                 break
             for _ in range(chunk):

@@ -24,7 +24,7 @@ from ktrl.formats.registry import state_format
 from ktrl.losses import q_lambda_returns
 from ktrl.progress import linear_schedule
 from ktrl.runtime import Rngs
-from ktrl.training import NEVER, EarlyStop, PeriodicSave, TrainResult, finish
+from ktrl.training import NEVER, PeriodicSave, Stop, TrainResult, finish
 
 
 def _autocast(enabled: bool) -> torch.autocast:
@@ -94,7 +94,7 @@ def _learn(net: nn.Module, opt: torch.optim.Optimizer, ro: Rollout, last_obs: np
 def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, device: torch.device,
               ckpt: Checkpointer, progress: bool = True, net: nn.Module | None = None,
               target_task: TargetConfig | None = None,
-              wrap_envs: Callable[[Envs], Envs] | None = None, stop: EarlyStop = NEVER) -> TrainResult:
+              wrap_envs: Callable[[Envs], Envs] | None = None, stop: Stop = NEVER) -> TrainResult:
     """Learn a Q-network on the task, or on `target_task` (the task seen through its transform):
     a new network of the state format's kind, or `net` (a pretrained one, to fine-tune; parameters
     that do not require grad stay fixed). `wrap_envs` may put a fixed map between the environments
@@ -143,7 +143,7 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
 
     with saved_on_interrupt(save):
         for update in range(start, num_updates):
-            if stop.reached(log):
+            if stop.reached(log, net):
                 save()
                 break
             frac_steps = update * batch

@@ -86,8 +86,8 @@ class LearningLog:
     With `hold` (a score), `held` counts the games in a row after which the mean of the last
     `window` games (a full window) was at least `hold`. `phase(name)` adds the wall time of a block
     to `phase_seconds[name]` (where a learner's time goes: stepping the environments, acting,
-    learning). `state()` / `restore()` carry all of it through a checkpoint; wall time adds up
-    across resumes.
+    learning). `evals` holds the greedy evaluations made while learning, if a stop rule makes any.
+    `state()` / `restore()` carry all of it through a checkpoint; wall time adds up across resumes.
     """
 
     def __init__(self, total_steps: int, curve_every: int, window: int = 20, hold: float | None = None):
@@ -104,6 +104,7 @@ class LearningLog:
         self._next_point = curve_every
         self._bar: Progress | None = None
         self.phase_seconds: dict[str, float] = {}
+        self.evals: list[dict[str, Any]] = []  # greedy evaluations while learning (training.EvalStop)
 
     @contextmanager
     def phase(self, name: str) -> Iterator[None]:
@@ -151,7 +152,7 @@ class LearningLog:
     def state(self) -> dict[str, Any]:
         return {"recent": list(self.recent), "curve": list(self.curve), "games": self.games,
                 "steps": self.steps, "seconds": self.seconds, "next_point": self._next_point,
-                "held": self.held, "phases": dict(self.phase_seconds)}
+                "held": self.held, "phases": dict(self.phase_seconds), "evals": list(self.evals)}
 
     def restore(self, s: dict[str, Any]) -> None:
         self.recent.extend(s["recent"])
@@ -162,3 +163,4 @@ class LearningLog:
         self._next_point = s["next_point"]
         self.held = s.get("held", 0)
         self.phase_seconds = dict(s.get("phases", {}))
+        self.evals = list(s.get("evals", []))

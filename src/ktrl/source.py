@@ -16,6 +16,10 @@ from ktrl.formats.registry import state_format
 from ktrl.play import epsilon_greedy, greedy_policy, play_games
 from ktrl.pqn import train_pqn
 from ktrl.runtime import Rngs
+from ktrl.training import NEVER, EvalStop
+
+EVAL_SEED = 10_000       # the final evaluation's games: params.seed + this
+STOP_EVAL_SEED = 30_000  # the games of the evaluations that may stop learning early
 
 
 @dataclass
@@ -40,11 +44,16 @@ def train_source(params: Params, rngs: Rngs, device: torch.device, ckpt: Checkpo
     params.seed), then scored greedily on games of seeds it never trained on."""
     cfg = params.source
     train = train_pqn if cfg.algo == "pqn" else train_dqn
-    result = train(cfg, params.env, params.seed, rngs, device, ckpt, progress)
+    stop = NEVER
+    if cfg.stop_every > 0:
+        stop = EvalStop(cfg.stop_every, cfg.stop_score, lambda net: evaluate_q(
+            net, params, cfg.stop_games, cfg.eval_epsilon, cfg.eval_envs, params.seed + STOP_EVAL_SEED,
+            device, bf16=cfg.bf16))
+    result = train(cfg, params.env, params.seed, rngs, device, ckpt, progress, stop=stop)
     train_seconds = result.log.seconds
     # Evaluation seeds differ from training seeds: the agent is measured on games it never saw.
     scores = evaluate_q(result.net, params, cfg.eval_games, cfg.eval_epsilon, cfg.eval_envs,
-                        params.seed + 10_000, device, bf16=cfg.bf16)
+                        params.seed + EVAL_SEED, device, bf16=cfg.bf16)
     wall = result.log.seconds
     metrics = {  # measurements only: the params are in params.yaml and dvc.lock
         "eval_mean_reward": round(float(np.mean(scores)), 3),
@@ -56,5 +65,7 @@ def train_source(params: Params, rngs: Rngs, device: torch.device, ckpt: Checkpo
         "wall_seconds": round(wall, 1),
         "steps_per_second": round(result.log.steps / max(train_seconds, 1e-9), 1),
         **result.phase_metrics(),
+        "stopped_early": result.log.steps < cfg.total_steps,
+        "stop_evaluations": result.log.evals,
     }
     return SourceOutcome(result.net, metrics, result.log.curve)

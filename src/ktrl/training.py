@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 from torch import nn
 
@@ -22,9 +23,11 @@ class TrainResult:
     def phase_metrics(self) -> dict[str, float]:
         """Wall seconds spent inside the environments' steps (`env_seconds`, a correspondence's
         mapping included), choosing actions and recording them (`act_seconds`) and updating Q
-        (`learn_seconds`), over the whole run, resumes included."""
-        return {f"{name}_seconds": round(self.log.phase_seconds.get(name, 0.0), 1)
-                for name in ("env", "act", "learn")}
+        (`learn_seconds`), over the whole run, resumes included; and any other phase recorded
+        (`eval_seconds`: the greedy evaluations of an EvalStop)."""
+        base = ("env", "act", "learn")
+        names = [*base, *(k for k in self.log.phase_seconds if k not in base)]
+        return {f"{name}_seconds": round(self.log.phase_seconds.get(name, 0.0), 1) for name in names}
 
 
 class PeriodicSave:
@@ -42,6 +45,18 @@ class PeriodicSave:
             self.last = self.log.seconds
 
 
+class Stop(Protocol):
+    """When a learner may end before its budget: asked between updates."""
+
+    def log(self, total_steps: int, curve_every: int) -> LearningLog:
+        """The learning log the rule reads."""
+        ...
+
+    def reached(self, log: LearningLog, net: nn.Module) -> bool:
+        """Whether to stop now, with `net` as it is after the updates so far."""
+        ...
+
+
 @dataclass(frozen=True)
 class EarlyStop:
     """Stop learning once the mean of the last 20 games has held `threshold` for `games` games in
@@ -54,11 +69,42 @@ class EarlyStop:
         """The learning log that counts the games held."""
         return LearningLog(total_steps, curve_every, hold=self.threshold if self.games else None)
 
-    def reached(self, log: LearningLog) -> bool:
+    def reached(self, log: LearningLog, net: nn.Module) -> bool:
         return self.games > 0 and log.held >= self.games
 
 
 NEVER = EarlyStop()
+
+
+@dataclass(frozen=True)
+class EvalStop:
+    """Stop learning once a greedy evaluation scores `score`. While the mean of the last 20
+    learning games is at least `score` (a full window), and at most once every `every` agent
+    steps, `evaluate(net)` plays its games (on seeds of its own, without drawing from the
+    learner's random streams, so the run up to the stop is the run without it); the run stops
+    when their mean reaches `score`. Every evaluation goes into `log.evals`, and so into the
+    checkpoint."""
+
+    every: int
+    score: float
+    evaluate: Callable[[nn.Module], list[float]]
+
+    def log(self, total_steps: int, curve_every: int) -> LearningLog:
+        return LearningLog(total_steps, curve_every)
+
+    def reached(self, log: LearningLog, net: nn.Module) -> bool:
+        window_full = len(log.recent) == log.recent.maxlen
+        if not window_full or log.mean_recent() < self.score:
+            return False
+        if log.evals and log.steps - log.evals[-1]["step"] < self.every:
+            return False
+        was_training = net.training
+        with log.phase("eval"):
+            scores = self.evaluate(net.eval())
+        net.train(was_training)
+        mean = sum(scores) / len(scores)
+        log.evals.append({"step": log.steps, "score": round(mean, 3), "games": len(scores)})
+        return mean >= self.score
 
 
 def finish(envs: Envs, log: LearningLog, net: nn.Module) -> TrainResult:
