@@ -125,3 +125,18 @@ def test_a_source_run_stops_at_the_first_evaluation_that_scores_and_is_the_run_w
     assert [{k: v for k, v in p.items() if k not in drop} for p in outcome.curve] == \
         [{k: v for k, v in p.items() if k not in drop} for p in full.curve[:len(outcome.curve)]]
     assert len(full.curve) > len(outcome.curve)
+
+
+def test_channels_last_is_the_same_learning_up_to_float_rounding(tmp_path):
+    nets = {}
+    for layout in (False, True):
+        data = tiny_params()
+        data["source"].update(total_steps=512)
+        data["source"]["pqn"]["channels_last"] = layout
+        params = parse(Params, data, "params.yaml: ")
+        ckpt = Checkpointer("t", {"layout": layout}, root=tmp_path)
+        nets[layout] = train_pqn(params.source, params.env, 0, seed_everything(0), torch.device("cpu"), ckpt,
+                                 progress=False).net
+    conv = nets[True].features[0].weight
+    assert conv.is_contiguous(memory_format=torch.channels_last) and not conv.is_contiguous()
+    torch.testing.assert_close(_weights(nets[True]), _weights(nets[False]), rtol=1e-4, atol=1e-5)

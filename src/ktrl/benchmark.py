@@ -231,8 +231,8 @@ def main() -> None:
     params = load_params(args.params)
     torch.set_num_threads(os.cpu_count() or 1)
     cfg = params.source
-    print(f"machine: {machine()}, "
-          f"game {params.env.game}, network width {cfg.width}, bf16 {cfg.bf16}; CPU bf16 {cpu_bf16()}")
+    print(f"machine: {machine()}, game {params.env.game}, network width {cfg.width}, bf16 {cfg.bf16}, "
+          f"channels_last {cfg.pqn.channels_last}; CPU bf16 {cpu_bf16()}")
     if args.only == "correspondence":
         correspondence_lines(params, args.seconds)
         return
@@ -251,6 +251,11 @@ def main() -> None:
 
     print(f"pqn learning ({cfg.pqn.num_envs} envs)          : "
           f"{of_ceiling(learning_steps_per_second(params, 'pqn', args.seconds))}")
+    other = not cfg.pqn.channels_last  # the other memory layout, for comparison in the same run
+    flipped = dataclasses.replace(params, source=dataclasses.replace(
+        cfg, pqn=dataclasses.replace(cfg.pqn, channels_last=other)))
+    print(f"pqn learning, channels_last {str(other):5s}  : "
+          f"{of_ceiling(learning_steps_per_second(flipped, 'pqn', args.seconds))}")
     fmt = state_format(params.env)
     if "rotation" in fmt.generators:
         with fmt.open_envs(params.env, 1, 0) as probe:

@@ -65,6 +65,8 @@ class PQNConfig:
     eps_decay_fraction: float = field("fraction of total_steps over which epsilon decays",
                                       gt=0.0, le=1.0)
     max_grad_norm: float = field("gradient norm clip", gt=0.0)
+    channels_last: bool = field("frames: the Q-network's weights and inputs in channels-last memory "
+                                "layout (the same arithmetic; a faster convolution backward on CPUs)")
 
 
 @dataclasses.dataclass(frozen=True)

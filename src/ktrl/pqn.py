@@ -31,9 +31,15 @@ def _autocast(enabled: bool) -> torch.autocast:
     return torch.autocast("cpu", dtype=torch.bfloat16, enabled=enabled)
 
 
-def _max_q(net: nn.Module, obs: np.ndarray, device: torch.device, bf16: bool) -> torch.Tensor:
-    with torch.no_grad(), _autocast(bf16):
-        return net(torch.from_numpy(obs).to(device)).max(1).values.float().cpu()
+def _layout(x: torch.Tensor, channels_last: bool) -> torch.Tensor:
+    """A batch of frames in the learner's memory layout (vector states pass unchanged)."""
+    return x.contiguous(memory_format=torch.channels_last) if channels_last and x.dim() == 4 else x
+
+
+def _q(net: nn.Module, obs: np.ndarray, device: torch.device, cfg: SourceConfig) -> torch.Tensor:
+    """Q-values of a batch of states, without gradient, as float32 on the CPU."""
+    with torch.no_grad(), _autocast(cfg.bf16):
+        return net(_layout(torch.from_numpy(obs).to(device), cfg.pqn.channels_last)).float().cpu()
 
 
 @dataclass
@@ -65,7 +71,7 @@ def _learn(net: nn.Module, opt: torch.optim.Optimizer, ro: Rollout, last_obs: np
     horizon, n = ro.actions.shape
     batch = n * horizon
     minibatch = max(1, batch // p.minibatches)
-    ro.value[horizon] = _max_q(net, last_obs, device, cfg.bf16)
+    ro.value[horizon] = _q(net, last_obs, device, cfg).max(1).values
     next_value = torch.where(ro.cut, ro.trunc_value, ro.value[1:])
     next_value = torch.where(ro.terminated, torch.zeros(()), next_value)
     returns = q_lambda_returns(ro.reward, next_value, ro.cut, p.gamma, p.td_lambda)
@@ -80,7 +86,7 @@ def _learn(net: nn.Module, opt: torch.optim.Optimizer, ro: Rollout, last_obs: np
         for i in range(0, batch, minibatch):
             idx = perm[i:i + minibatch]
             with _autocast(cfg.bf16):
-                q = net(flat_obs[idx].to(device))
+                q = net(_layout(flat_obs[idx].to(device), p.channels_last))
             q_a = q.gather(1, flat_act[idx].to(device)[:, None]).squeeze(1)
             loss = 0.5 * (q_a - flat_ret[idx].to(device)).pow(2).mean()
             opt.zero_grad(set_to_none=True)
@@ -110,6 +116,8 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
     n_actions, obs_shape = probe.n_actions, probe.obs_shape
     probe.close()
     net = (fmt.q_network(n_actions, obs_shape, cfg) if net is None else net).to(device)
+    if p.channels_last:
+        net = net.to(memory_format=torch.channels_last)
     opt = torch.optim.Adam([w for w in net.parameters() if w.requires_grad], lr=p.lr, eps=1e-5)
     log = stop.log(num_updates * batch, cfg.curve_every)
     start = 0
@@ -155,8 +163,7 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
             ro.trunc_value.zero_()
             for t in range(horizon):
                 with log.phase("act"):
-                    with torch.no_grad(), _autocast(cfg.bf16):
-                        q = net(torch.from_numpy(obs).to(device)).float().cpu()
+                    q = _q(net, obs, device, cfg)
                     greedy = q.argmax(1).numpy()
                     explore = rng.random(n) < eps
                     actions = np.where(explore, rng.integers(0, n_actions, n), greedy)
@@ -169,8 +176,8 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
                     ro.cut[t] = torch.from_numpy(step.terminated | step.truncated)
                     trunc_only = step.truncated & ~step.terminated
                     if trunc_only.any():
-                        ro.trunc_value[t, torch.from_numpy(trunc_only)] = _max_q(
-                            net, step.final_obs[trunc_only], device, cfg.bf16)
+                        ro.trunc_value[t, torch.from_numpy(trunc_only)] = _q(
+                            net, step.final_obs[trunc_only], device, cfg).max(1).values
                     log.add_games([ret for _, ret, _ in tracker.update(step.reward, ro.cut[t].numpy())])
                     obs = step.obs
             with log.phase("learn"):
