@@ -11,5 +11,5 @@ def test_learning_rate_comes_with_the_share_of_each_phase_of_the_loop():
     rate = learning_steps_per_second(params, "pqn", 0.5)
     assert rate.steps_per_second > 0
     assert set(rate.shares) == {"env", "act", "learn"}
-    assert all(share > 0 for share in rate.shares.values()) and sum(rate.shares.values()) <= 1.0
+    assert all(share > 0 for share in rate.shares.values()) and abs(sum(rate.shares.values()) - 1.0) < 1e-9
     assert rate.split().startswith("env ") and rate.split().count("%") == 3

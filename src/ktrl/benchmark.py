@@ -56,9 +56,9 @@ def env_steps_per_second(params: Params, num_envs: int, seconds: float) -> float
 
 @dataclasses.dataclass(frozen=True)
 class LearningRate:
-    """Agent steps/s while learning, and the share of that wall time in each phase of the loop
+    """Agent steps/s while learning, and how the learning loop's time splits between its phases
     (env: the environments' steps, a correspondence's mapping included; act: choosing and
-    recording actions; learn: updating Q; the rest is checkpoints and the loop's bookkeeping)."""
+    recording actions; learn: updating Q), over the longest of the runs measured."""
 
     steps_per_second: float
     shares: dict[str, float]
@@ -90,13 +90,12 @@ def learning_steps_per_second(params: Params, algo: str, seconds: float, wrap_en
 
         # Two run lengths, so that the fixed set-up (64 emulators start in about 10 s) cancels out.
         t_short, _ = timed(probe)
-        t_long, phases_long = timed(2 * probe)
+        t_long, _ = timed(2 * probe)
         extra = max(probe, int(probe * seconds / max(t_long - t_short, 1e-3)))
-        t_longer, phases_longer = timed(2 * probe + extra)
-        wall = t_longer - t_long
-        shares = {name: (phases_longer.get(name, 0.0) - phases_long.get(name, 0.0)) / wall
-                  for name in ("env", "act", "learn")}
-        return LearningRate(extra / wall, shares)
+        t_longer, phases = timed(2 * probe + extra)
+        loop = sum(phases.get(name, 0.0) for name in ("env", "act", "learn"))
+        shares = {name: phases.get(name, 0.0) / loop for name in ("env", "act", "learn")}
+        return LearningRate(extra / (t_longer - t_long), shares)
 
 
 def correspondence_steps_per_second(params: Params, generator: str, seconds: float) -> float:
@@ -220,13 +219,50 @@ def play_lines(params: Params, seconds: float) -> None:
     print("  (*) G_T a frame-wise ResNet 8x3 at 84x84, then the rotation layer; Q_S at the params' width")
 
 
+def learning_lines(params: Params, seconds: float) -> None:
+    """The env-only ceiling and the learners' agent steps/s (PQN's in both memory layouts and through
+    a rotation G_T, with their phases), for the params' game."""
+    cfg = params.source
+    ceiling = {}
+    for n in sorted({1, cfg.pqn.num_envs}):
+        ceiling[n] = env_steps_per_second(params, n, seconds / 2)
+        print(f"env only, {n:3d} envs, random actions : {ceiling[n]:8.0f} agent steps/s")
+
+    def of_ceiling(rate: LearningRate) -> str:
+        n = cfg.pqn.num_envs
+        return (f"{rate.steps_per_second:8.0f} agent steps/s, {rate.steps_per_second / ceiling[n]:.2f} "
+                f"of the {n}-env ceiling ({rate.split()})")
+
+    print(f"pqn learning ({cfg.pqn.num_envs} envs)          : "
+          f"{of_ceiling(learning_steps_per_second(params, 'pqn', seconds))}")
+    other = not cfg.pqn.channels_last  # the other memory layout, for comparison in the same run
+    flipped = dataclasses.replace(params, source=dataclasses.replace(
+        cfg, pqn=dataclasses.replace(cfg.pqn, channels_last=other)))
+    print(f"pqn learning, channels_last {str(other):5s}  : "
+          f"{of_ceiling(learning_steps_per_second(flipped, 'pqn', seconds))}")
+    fmt = state_format(params.env)
+    if "rotation" in fmt.generators:
+        with fmt.open_envs(params.env, 1, 0) as probe:
+            shape = tuple(probe.obs_shape)
+        rotation = fmt.generator(dataclasses.replace(params.correspondence, generator="rotation"), shape)
+        fmt.angle_layer(rotation).angle.data.fill_(math.radians(-90.0))
+
+        def through_g(envs):
+            return MappedEnvs(envs, rotation, torch.device("cpu"), fmt)
+
+        print(f"pqn fine-tuning through G_T (rotation)  : "
+              f"{of_ceiling(learning_steps_per_second(params, 'pqn', seconds, through_g))}")
+    print(f"dqn learning (1 env, update every {cfg.dqn.train_every})  : "
+          f"{learning_steps_per_second(params, 'dqn', seconds).steps_per_second:8.0f} agent steps/s")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--params", default="params.yaml")
     parser.add_argument("--seconds", type=float, default=20.0, help="seconds per measurement")
-    parser.add_argument("--only", choices=["all", "correspondence", "play"], default="all",
-                        help="correspondence: the correspondence learner's lines alone; play: playing "
-                             "through G_T alone")
+    parser.add_argument("--only", choices=["all", "learning", "correspondence", "play"], default="all",
+                        help="learning: the env-only ceiling and the learners' lines alone; correspondence: "
+                             "the correspondence learner's lines alone; play: playing through G_T alone")
     args = parser.parse_args()
     params = load_params(args.params)
     torch.set_num_threads(os.cpu_count() or 1)
@@ -239,37 +275,9 @@ def main() -> None:
     if args.only == "play":
         play_lines(params, args.seconds)
         return
-    ceiling = {}
-    for n in sorted({1, cfg.pqn.num_envs}):
-        ceiling[n] = env_steps_per_second(params, n, args.seconds / 2)
-        print(f"env only, {n:3d} envs, random actions : {ceiling[n]:8.0f} agent steps/s")
-
-    def of_ceiling(rate: LearningRate) -> str:
-        n = cfg.pqn.num_envs
-        return (f"{rate.steps_per_second:8.0f} agent steps/s, {rate.steps_per_second / ceiling[n]:.2f} "
-                f"of the {n}-env ceiling ({rate.split()})")
-
-    print(f"pqn learning ({cfg.pqn.num_envs} envs)          : "
-          f"{of_ceiling(learning_steps_per_second(params, 'pqn', args.seconds))}")
-    other = not cfg.pqn.channels_last  # the other memory layout, for comparison in the same run
-    flipped = dataclasses.replace(params, source=dataclasses.replace(
-        cfg, pqn=dataclasses.replace(cfg.pqn, channels_last=other)))
-    print(f"pqn learning, channels_last {str(other):5s}  : "
-          f"{of_ceiling(learning_steps_per_second(flipped, 'pqn', args.seconds))}")
-    fmt = state_format(params.env)
-    if "rotation" in fmt.generators:
-        with fmt.open_envs(params.env, 1, 0) as probe:
-            shape = tuple(probe.obs_shape)
-        rotation = fmt.generator(dataclasses.replace(params.correspondence, generator="rotation"), shape)
-        fmt.angle_layer(rotation).angle.data.fill_(math.radians(-90.0))
-
-        def through_g(envs):
-            return MappedEnvs(envs, rotation, torch.device("cpu"), fmt)
-
-        print(f"pqn fine-tuning through G_T (rotation)  : "
-              f"{of_ceiling(learning_steps_per_second(params, 'pqn', args.seconds, through_g))}")
-    print(f"dqn learning (1 env, update every {cfg.dqn.train_every})  : "
-          f"{learning_steps_per_second(params, 'dqn', args.seconds).steps_per_second:8.0f} agent steps/s")
+    learning_lines(params, args.seconds)
+    if args.only == "learning":
+        return
     correspondence_lines(params, args.seconds)
     play_lines(params, args.seconds)
     vec = preset_params("cartpole", args.params)
