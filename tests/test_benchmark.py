@@ -1,13 +1,17 @@
 """The benchmark's learning rate: measured on a real run, with where its time went."""
 
+import dataclasses
+
 from conftest import ROOT
 
 from ktrl.benchmark import learning_steps_per_second
 from ktrl.presets import preset_params
 
 
-def test_learning_rate_comes_with_the_share_of_each_phase_of_the_loop():
+def test_learning_rate_comes_with_the_split_of_the_loop_between_its_phases():
     params = preset_params("cartpole", ROOT / "params.yaml")
+    small = dataclasses.replace(params.source.pqn, num_envs=4, rollout_steps=8)
+    params = dataclasses.replace(params, source=dataclasses.replace(params.source, pqn=small))
     rate = learning_steps_per_second(params, "pqn", 0.5)
     assert rate.steps_per_second > 0
     assert set(rate.shares) == {"env", "act", "learn"}

@@ -91,7 +91,8 @@ def learning_steps_per_second(params: Params, algo: str, seconds: float, wrap_en
         # Two run lengths, so that the fixed set-up (64 emulators start in about 10 s) cancels out.
         t_short, _ = timed(probe)
         t_long, _ = timed(2 * probe)
-        extra = max(probe, int(probe * seconds / max(t_long - t_short, 1e-3)))
+        # The difference of two short runs can be near 0 (noise): at most 64 probes more.
+        extra = min(64 * probe, max(probe, int(probe * seconds / max(t_long - t_short, 1e-3))))
         t_longer, phases = timed(2 * probe + extra)
         loop = sum(phases.get(name, 0.0) for name in ("env", "act", "learn"))
         shares = {name: phases.get(name, 0.0) / loop for name in ("env", "act", "learn")}
