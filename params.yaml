@@ -43,7 +43,7 @@ source:
     eps_end: 0.01
     eps_decay_fraction: 0.1
     max_grad_norm: 10.0
-    channels_last: false  # true: weights and frames in channels-last layout (docs/source-agent.md)
+    channels_last: true   # channels-last weights and frames: a faster update on a CPU (docs/source-agent.md)
   dqn:
     replay_size: 100000
     batch_size: 32

@@ -17,3 +17,12 @@ def test_learning_rate_comes_with_the_split_of_the_loop_between_its_phases():
     assert set(rate.shares) == {"env", "act", "learn"}
     assert all(share > 0 for share in rate.shares.values()) and abs(sum(rate.shares.values()) - 1.0) < 1e-9
     assert rate.split().startswith("env ") and rate.split().count("%") == 3
+
+
+def test_one_update_is_timed_in_either_layout_for_frames_and_for_vector_states():
+    from ktrl.benchmark import update_milliseconds
+    from ktrl.params import load_params
+
+    for params in (load_params(ROOT / "params.yaml"), preset_params("cartpole", ROOT / "params.yaml")):
+        for channels_last in (False, True):
+            assert 0 < update_milliseconds(params, channels_last, False, 0.1) < 10_000

@@ -58,7 +58,22 @@ def test_report_renders_figures_and_the_readme_table(tmp_path, monkeypatch):
         "eval_curve": [{"step": "250", "eval_reward": "40.0"}, {"step": "500", "eval_reward": "500.0"}],
         "finetune_curves": {arm: [{"step": "5000", "games": "20", "reward": r}] for arm, r in
                             (("transfer", "500"), ("naive", "30"), ("scratch", "25"))}}))
+    _write(m / "source.json", json.dumps({"eval_mean_reward": 19.5, "eval_std_reward": 1.3,
+                                          "env_steps": 2000896, "train_seconds": 1204.2,
+                                          "steps_per_second": 1661.6}))
+    _write(m / "experiments/src-fast.json", json.dumps({
+        "name": "src-fast", "params": {"lambda_cyc": 0, "lambda_q": 0, "lambda_m": 10,
+                                       "target.transform": "rot90", "source.stop_every": 50000},
+        "source": {"eval_mean_reward": 18.4, "eval_std_reward": 2.0, "env_steps": 1200128,
+                   "stopped_early": True, "train_seconds": 800.0, "steps_per_second": 1500.2,
+                   "env_seconds": 300.0, "act_seconds": 100.0, "learn_seconds": 390.0},
+        "source_ran": True, "correspondence": None, "evaluate": None, "eval_curve": []}))
     report.main([])
+    results = (m / "results.md").read_text()
+    assert "| default (dvc repro) | – | 2000896 | False | 1204 | 1662 | – | 19.5 ± 1.3 |" in results
+    assert ("| src-fast | source.stop_every=50000 | 1200128 | True | 800 | 1500 | 300 / 100 / 390 "
+            "| 18.4 ± 2.0 |") in results
+    assert "| src-fast | pong |" not in results  # a run of train_source alone has no correspondence row
     for name in ("finetune_curves.png", "correspondence_eval.png", "source_curve.png",
                  "cartpole_correspondence_eval.png", "cartpole_finetune_curves.png",
                  "affine_intensity_structured.png"):
@@ -108,6 +123,38 @@ def test_fine_tuning_metrics_count_only_when_made_from_the_commits_own_g_t(tmp_p
     assert report.finetune_is_its_own(tmp_path, own)
     assert not report.finetune_is_its_own(tmp_path, stale)
     assert not report.finetune_is_its_own(tmp_path, no_finetune)
+
+
+def test_an_experiment_that_learnt_its_own_q_s_is_told_apart_from_one_that_used_its_baselines(tmp_path):
+    import subprocess
+
+    def lock(q_made, q_used):
+        return ("schema: '2.0'\nstages:\n  train_source:\n    outs:\n"
+                f"    - path: models/q_source.pt\n      md5: {q_made}\n"
+                "  learn_correspondence:\n    deps:\n"
+                f"    - path: models/q_source.pt\n      md5: {q_used}\n")
+
+    def commit(text):
+        _write(tmp_path / "dvc.lock", text)
+        git = ["git", "-C", str(tmp_path), "-c", "user.name=t", "-c", "user.email=t@t"]
+        subprocess.run(git + ["add", "dvc.lock"], check=True)
+        subprocess.run(git + ["commit", "-qm", "x"], check=True)
+        return subprocess.run(git + ["rev-parse", "HEAD"], check=True, capture_output=True,
+                              text=True).stdout.strip()
+
+    subprocess.run(["git", "init", "-q", str(tmp_path)], check=True)
+    base = commit(lock("aaa", "aaa"))
+    source_alone = commit(lock("bbb", "aaa"))  # train_source reran, the correspondence did not
+    subprocess.run(["git", "-C", str(tmp_path), "checkout", "-q", base], check=True)
+    whole = commit(lock("ccc", "ccc"))  # every stage reran on the new Q_S
+    subprocess.run(["git", "-C", str(tmp_path), "checkout", "-q", base], check=True)
+    downstream = commit(lock("aaa", "aaa") + "  evaluate: {}\n")  # the baseline's Q_S, used again
+    assert report.source_ran(tmp_path, source_alone) and report.source_ran(tmp_path, whole)
+    assert not report.source_ran(tmp_path, downstream)
+    corr = ("train_source", report.Q_SOURCE, "learn_correspondence")
+    assert not report.made_from_its_own(tmp_path, source_alone, *corr)
+    assert report.made_from_its_own(tmp_path, whole, *corr)
+    assert report.made_from_its_own(tmp_path, downstream, *corr)
 
 
 def test_ablation_table_names_every_other_param_and_keeps_failures():

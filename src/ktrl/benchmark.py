@@ -99,6 +99,42 @@ def learning_steps_per_second(params: Params, algo: str, seconds: float, wrap_en
         return LearningRate(extra / (t_longer - t_long), shares)
 
 
+def update_milliseconds(params: Params, channels_last: bool, bf16: bool, seconds: float) -> float:
+    """Milliseconds of one PQN minibatch update alone (forward, backward, Adam) of the params'
+    Q-network on random frames, in the given memory layout and precision."""
+    cfg = params.source
+    fmt = state_format(params.env)
+    with fmt.open_envs(params.env, 1, 0) as probe:
+        n_actions, shape = probe.n_actions, tuple(probe.obs_shape)
+    torch.manual_seed(0)
+    net = fmt.q_network(n_actions, shape, cfg)
+    if channels_last:
+        net = net.to(memory_format=torch.channels_last)
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.pqn.lr, eps=1e-5)
+    batch = max(1, cfg.pqn.num_envs * cfg.pqn.rollout_steps // cfg.pqn.minibatches)
+    frames = len(shape) == 3
+    obs = torch.randint(0, 256, (batch, *shape), dtype=torch.uint8) if frames else torch.randn(batch, *shape)
+    if channels_last and frames:
+        obs = obs.contiguous(memory_format=torch.channels_last)
+    actions, returns = torch.randint(0, n_actions, (batch,)), torch.randn(batch)
+
+    def step() -> None:
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            q = net(obs)
+        loss = 0.5 * (q.gather(1, actions[:, None]).squeeze(1) - returns).pow(2).mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+
+    for _ in range(3):
+        step()
+    n, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        step()
+        n += 1
+    return 1000.0 * (time.perf_counter() - start) / n
+
+
 def correspondence_steps_per_second(params: Params, generator: str, seconds: float) -> float:
     """Updates/s of the correspondence learner (G and D steps, no evaluation) at the params'
     sizes, on random frames: the cost does not depend on what the frames show."""
@@ -234,6 +270,12 @@ def learning_lines(params: Params, seconds: float) -> None:
         return (f"{rate.steps_per_second:8.0f} agent steps/s, {rate.steps_per_second / ceiling[n]:.2f} "
                 f"of the {n}-env ceiling ({rate.split()})")
 
+    batch = max(1, cfg.pqn.num_envs * cfg.pqn.rollout_steps // cfg.pqn.minibatches)
+    print(f"pqn update, minibatch of {batch} (ms, default layout | channels_last):")
+    for bf16 in (False, True):
+        times = [update_milliseconds(params, cl, bf16, seconds / 4) for cl in (False, True)]
+        print(f"  {'bf16 autocast' if bf16 else 'fp32':13s}                         : "
+              f"{times[0]:6.1f} | {times[1]:6.1f}")
     print(f"pqn learning ({cfg.pqn.num_envs} envs)          : "
           f"{of_ceiling(learning_steps_per_second(params, 'pqn', seconds))}")
     other = not cfg.pqn.channels_last  # the other memory layout, for comparison in the same run

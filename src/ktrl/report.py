@@ -50,6 +50,7 @@ PARAM_KEYS = ("env.game", "lambda_cyc", "lambda_q", "lambda_m", "target.transfor
 METRIC_FILES = ("metrics/correspondence.json", "metrics/evaluate.json", "metrics/finetune.json")
 STRIPS = "metrics/figures/correspondence_strips"
 G_TARGET = "models/g_target.pt"
+Q_SOURCE = "models/q_source.pt"
 ARMS = (("transfer", "Q_S∘C, C fixed (transfer)", "tab:green"),
         ("naive", "Q_S without C (naive fine-tune)", "tab:orange"), ("scratch", "from scratch", "tab:gray"))
 
@@ -113,20 +114,33 @@ def _params_of(data: dict[str, Any]) -> dict[str, Any]:
     return _flat((data.get("params") or {}).get("params.yaml", {}).get("data", {}))
 
 
+def _lock_md5(root: Path, rev: str, stage: str, kind: str, path: str) -> str | None:
+    """The md5 that the dvc.lock of commit `rev` records for `path` among `stage`'s `kind` (outs
+    or deps); None where it records none."""
+    stages = (yaml.safe_load(_git_show(root, rev, "dvc.lock")) or {}).get("stages", {})
+    entries = stages.get(stage, {}).get(kind, [])
+    return next((e.get("md5") for e in entries if e.get("path") == path), None)
+
+
+def made_from_its_own(root: Path, rev: str, producer: str, path: str, consumer: str) -> bool:
+    """Whether, at commit `rev`, `consumer` ran on the `path` that `producer` made there. An
+    experiment that reruns `producer` alone carries its baseline's later metrics, which belong to
+    another `path`; dvc.lock tells them apart."""
+    made = _lock_md5(root, rev, producer, "outs", path)
+    return made is not None and made == _lock_md5(root, rev, consumer, "deps", path)
+
+
 def finetune_is_its_own(root: Path, rev: str) -> bool:
-    """Whether the fine-tuning metrics at `rev` were made from that commit's G_T. An experiment
-    run up to `evaluate` carries its baseline's fine-tuning metrics, which belong to another G_T;
-    dvc.lock tells them apart."""
-    text = subprocess.run(["git", "show", f"{rev}:dvc.lock"], cwd=root, capture_output=True,
-                          text=True).stdout
-    stages = (yaml.safe_load(text) or {}).get("stages", {}) if text else {}
+    """Whether the fine-tuning metrics at `rev` were made from that commit's G_T (an experiment
+    run up to `evaluate` carries its baseline's)."""
+    return made_from_its_own(root, rev, "learn_correspondence", G_TARGET, "finetune_transfer")
 
-    def md5(entries: list[dict[str, Any]]) -> str | None:
-        return next((e.get("md5") for e in entries if e.get("path") == G_TARGET), None)
 
-    made = md5(stages.get("learn_correspondence", {}).get("outs", []))
-    used = md5(stages.get("finetune_transfer", {}).get("deps", []))
-    return made is not None and made == used
+def source_ran(root: Path, rev: str) -> bool:
+    """Whether the experiment at `rev` learnt its own Q_S (its commit's train_source output differs
+    from its baseline's, the commit's parent)."""
+    made = _lock_md5(root, rev, "train_source", "outs", Q_SOURCE)
+    return made is not None and made != _lock_md5(root, f"{rev}^", "train_source", "outs", Q_SOURCE)
 
 
 def collect_experiments(root: Path = Path("."), rev: str | None = None, out: Path | None = None,
@@ -155,13 +169,24 @@ def collect_experiments(root: Path = Path("."), rev: str | None = None, out: Pat
                            for f in METRIC_FILES}
                 if not finetune_is_its_own(root, rev["rev"]):
                     metrics["metrics/finetune.json"] = None
+                ran = source_ran(root, rev["rev"])
+                # A new Q_S that the correspondence did not use: its metrics are the baseline's.
+                own_corr = not ran or made_from_its_own(root, rev["rev"], "train_source", Q_SOURCE,
+                                                        "learn_correspondence")
+                if not own_corr:
+                    metrics["metrics/correspondence.json"] = metrics["metrics/evaluate.json"] = None
                 write_json(out / EXPERIMENTS / f"{name}.json", {
                     "name": name, "rev": rev["rev"],
                     "params": {**{k: params.get(k) for k in PARAM_KEYS}, **changed},
+                    "source": _git_json(root, rev["rev"], "metrics/source.json"),
+                    "source_ran": ran,
+                    "source_curve": (_git_csv(root, rev["rev"], "metrics/plots/source_curve.csv")
+                                     if ran else []),
                     "correspondence": metrics["metrics/correspondence.json"],
                     "evaluate": metrics["metrics/evaluate.json"],
                     "finetune": metrics["metrics/finetune.json"],
-                    "eval_curve": _git_csv(root, rev["rev"], "metrics/plots/correspondence_eval.csv"),
+                    "eval_curve": (_git_csv(root, rev["rev"], "metrics/plots/correspondence_eval.csv")
+                                   if own_corr else []),
                     "finetune_curves": {arm: _git_csv(root, rev["rev"], f"metrics/plots/finetune_{arm}.csv")
                                         for arm, _, _ in ARMS} if metrics["metrics/finetune.json"] else {}})
                 best = (metrics["metrics/correspondence.json"] or {}).get("best_step")
@@ -203,9 +228,11 @@ def load_rows() -> list[dict[str, Any]]:
     params = _flat(yaml.safe_load(Path("params.yaml").read_text()))
     corr, ev = (json.loads(p.read_text()) if p.is_file() else None
                 for p in (METRICS / "correspondence.json", METRICS / "evaluate.json"))
+    source = METRICS / "source.json"
     if corr:
         rows.append({"name": "default (dvc repro)", "params": {k: params.get(k) for k in PARAM_KEYS},
-                     "correspondence": corr, "evaluate": ev,
+                     "source": json.loads(source.read_text()) if source.is_file() else None,
+                     "source_ran": source.is_file(), "correspondence": corr, "evaluate": ev,
                      "eval_curve": read_csv(METRICS / "plots/correspondence_eval.csv")})
     for path in sorted(EXPERIMENTS.glob("*.json")):
         rows.append(json.loads(path.read_text()))
@@ -230,6 +257,26 @@ def results_table(rows: list[dict[str, Any]]) -> str:
             f"{cell(p.get('lambda_cyc'), 0)}, {cell(p.get('lambda_q'), 0)}, {cell(p.get('lambda_m'), 0)}",
             cell(c.get("best_eval_reward")), cell(c.get("best_step")), cell(c.get("angle_degrees")),
             transfer, cell(e.get("transfer_ratio"), 2), cell(c.get("wall_seconds"), 0), paper])
+    return "\n".join(markdown(header, cells))
+
+
+def source_table(rows: list[dict[str, Any]]) -> str:
+    """Every run that learnt its own Q_S: the params it changed, its agent steps, whether it
+    stopped early, its time, where the time went, and its 20-game evaluation."""
+    header = ["run", "params changed", "agent steps", "stopped early", "train s", "agent steps/s",
+              "env / act / learn s", "eval (20 games) ± std"]
+    cells = []
+    for r in rows:
+        m = r.get("source") or {}
+        if not r.get("source_ran") or not m:
+            continue
+        changed = ", ".join(f"{k}={v}" for k, v in sorted(r["params"].items())
+                            if k not in PARAM_KEYS and v is not None) or "–"
+        phases = (" / ".join(cell(m.get(f"{k}_seconds"), 0) for k in ("env", "act", "learn"))
+                  if "env_seconds" in m else "–")
+        cells.append([r["name"], changed, cell(m.get("env_steps")), cell(m.get("stopped_early", False)),
+                      cell(m.get("train_seconds"), 0), cell(m.get("steps_per_second"), 0), phases,
+                      f"{cell(m.get('eval_mean_reward'))} ± {cell(m.get('eval_std_reward'))}"])
     return "\n".join(markdown(header, cells))
 
 
@@ -433,14 +480,15 @@ def render() -> list[Path]:
     """The figures, metrics/results.md (every experiment, then every sweep) and metrics/ablation.md;
     the paths written."""
     rows = load_rows()
-    paths = render_figures(rows)
-    table = _tables(rows)
+    corr_rows = [r for r in rows if r.get("correspondence")]  # not the runs of train_source alone
+    paths = render_figures(corr_rows)
+    table = _tables(corr_rows) + "\n\n" + source_table(rows)
     for path in sorted(SWEEPS.glob("*.json")):  # each sweep's points and summary (ktrl.sweep)
         table += "\n\n" + sweep_table(json.loads(path.read_text()))
     with atomic_path(RESULTS) as tmp:
         tmp.write_text(table + "\n")
     with atomic_path(ABLATION) as tmp:
-        tmp.write_text(ablation_table(rows) + "\n")
+        tmp.write_text(ablation_table(corr_rows) + "\n")
     return [*paths, RESULTS, ABLATION]
 
 
@@ -449,7 +497,7 @@ def write_readme(results: Path = RESULTS, readme: Path = README) -> Path:
     pointer to metrics/results.md (rendered first: `render`), which has them all."""
     if not results.is_file():
         raise KtError(f"{results}: not found (run `dvc repro report` or `python -m ktrl.report render`)")
-    rows = load_rows()
+    rows = [r for r in load_rows() if r.get("correspondence")]
     others = len(rows) - len(readme_rows(rows))
     text = _tables(readme_rows(rows))
     if others or list(SWEEPS.glob("*.json")):
