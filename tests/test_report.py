@@ -67,7 +67,9 @@ def test_report_renders_figures_and_the_readme_table(tmp_path, monkeypatch):
         "source": {"eval_mean_reward": 18.4, "eval_std_reward": 2.0, "env_steps": 1200128,
                    "stopped_early": True, "train_seconds": 800.0, "steps_per_second": 1500.2,
                    "env_seconds": 300.0, "act_seconds": 100.0, "learn_seconds": 390.0},
-        "source_ran": True, "correspondence": None, "evaluate": None, "eval_curve": []}))
+        "source_ran": True,
+        "source_curve": [{"step": "1000", "reward": "-20"}, {"step": "2000", "reward": "-5"}],
+        "correspondence": None, "evaluate": None, "eval_curve": []}))
     report.main([])
     results = (m / "results.md").read_text()
     assert "| default (dvc repro) | – | 2000896 | False | 1204 | 1662 | – | 19.5 ± 1.3 |" in results
@@ -76,7 +78,7 @@ def test_report_renders_figures_and_the_readme_table(tmp_path, monkeypatch):
     assert "| src-fast | pong |" not in results  # a run of train_source alone has no correspondence row
     for name in ("finetune_curves.png", "correspondence_eval.png", "source_curve.png",
                  "cartpole_correspondence_eval.png", "cartpole_finetune_curves.png",
-                 "affine_intensity_structured.png"):
+                 "affine_intensity_structured.png", "source_runs.png"):
         with Image.open(m / "figures" / "report" / name) as im:
             assert im.size[0] > 400 and im.size[1] > 200
     ablation = (m / "ablation.md").read_text().splitlines()

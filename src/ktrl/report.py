@@ -174,7 +174,8 @@ def collect_experiments(root: Path = Path("."), rev: str | None = None, out: Pat
                 own_corr = not ran or made_from_its_own(root, rev["rev"], "train_source", Q_SOURCE,
                                                         "learn_correspondence")
                 if not own_corr:
-                    metrics["metrics/correspondence.json"] = metrics["metrics/evaluate.json"] = None
+                    for f in METRIC_FILES:
+                        metrics[f] = None
                 write_json(out / EXPERIMENTS / f"{name}.json", {
                     "name": name, "rev": rev["rev"],
                     "params": {**{k: params.get(k) for k in PARAM_KEYS}, **changed},
@@ -232,7 +233,9 @@ def load_rows() -> list[dict[str, Any]]:
     if corr:
         rows.append({"name": "default (dvc repro)", "params": {k: params.get(k) for k in PARAM_KEYS},
                      "source": json.loads(source.read_text()) if source.is_file() else None,
-                     "source_ran": source.is_file(), "correspondence": corr, "evaluate": ev,
+                     "source_ran": source.is_file(),
+                     "source_curve": read_csv(METRICS / "plots/source_curve.csv"),
+                     "correspondence": corr, "evaluate": ev,
                      "eval_curve": read_csv(METRICS / "plots/correspondence_eval.csv")})
     for path in sorted(EXPERIMENTS.glob("*.json")):
         rows.append(json.loads(path.read_text()))
@@ -422,6 +425,32 @@ def render_figures(rows: list[dict[str, Any]]) -> list[Path]:
     return out
 
 
+def source_runs_figure(rows: list[dict[str, Any]]) -> list[Path]:
+    """The learning curves of every run that learnt its own Q_S, in one figure (none if fewer
+    than two such runs)."""
+    runs = [r for r in rows if r.get("source_ran") and r.get("source_curve")]
+    if len(runs) < 2:
+        return []
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for r in runs:
+        pts = [{k: float(v) for k, v in p.items()} for p in r["source_curve"]]
+        m = r.get("source") or {}
+        label = f"{r['name']}: eval {cell(m.get('eval_mean_reward'))}, {cell(m.get('train_seconds'), 0)} s"
+        ax.plot([p["step"] / 1e6 for p in pts], [p["reward"] for p in pts], label=label)
+    ax.set(xlabel="agent steps (millions)", ylabel="mean score of the last 20 games", ylim=(-21.5, 21.5),
+           title="train_source: every run that learnt its own Q_S")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    path = _save(fig, "source_runs.png")
+    plt.close(fig)
+    return [path]
+
+
 def structured_figures(plt, rows: list[dict[str, Any]]) -> list[Path]:
     """<name>_structured.png for each row whose G_T has structured layers (an affine matrix, a
     grey-level map): learned beside what undoes the target exactly. The target's parameters are
@@ -481,7 +510,7 @@ def render() -> list[Path]:
     the paths written."""
     rows = load_rows()
     corr_rows = [r for r in rows if r.get("correspondence")]  # not the runs of train_source alone
-    paths = render_figures(corr_rows)
+    paths = render_figures(corr_rows) + source_runs_figure(rows)
     table = _tables(corr_rows) + "\n\n" + source_table(rows)
     for path in sorted(SWEEPS.glob("*.json")):  # each sweep's points and summary (ktrl.sweep)
         table += "\n\n" + sweep_table(json.loads(path.read_text()))
