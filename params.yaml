@@ -25,9 +25,9 @@ source:
   eval_games: 20
   eval_epsilon: 0.01
   eval_envs: 10
-  stop_every: 0         # N > 0: stop early once stop_games greedy games average stop_score, evaluated at
-  stop_score: 18.0      #   most every N agent steps while the last 20 learning games average it
-  stop_games: 10        #   (docs/source-agent.md, "Stopping early")
+  stop_every: 50000     # stop early once stop_games greedy games average stop_score, evaluated at most
+  stop_score: 18.0      #   every N agent steps while the last 20 learning games average it; 0: learn
+  stop_games: 10        #   for total_steps (docs/source-agent.md, "Stopping early")
   curve_every: 20000
   checkpoint_seconds: 60
   pqn:

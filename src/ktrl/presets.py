@@ -23,6 +23,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "lambda_m": 100.0,
         "env.game": "CartPole-v1",
         "source.total_steps": 400_000,
+        "source.stop_every": 0,  # as its committed run: every step of the budget
         "source.bf16": False,
         "source.eval_games": 20,
         "source.eval_envs": 10,
