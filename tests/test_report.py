@@ -13,6 +13,18 @@ def _write(path, text):
     path.write_text(text)
 
 
+def _commit_lock(repo, text):
+    """Commit `text` as repo's dvc.lock; the commit's hash."""
+    import subprocess
+
+    _write(repo / "dvc.lock", text)
+    git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run(git + ["add", "dvc.lock"], check=True)
+    subprocess.run(git + ["commit", "-qm", "x"], check=True)
+    return subprocess.run(git + ["rev-parse", "HEAD"], check=True, capture_output=True,
+                          text=True).stdout.strip()
+
+
 def test_report_renders_figures_and_the_readme_table(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     _write(tmp_path / "params.yaml", "lambda_cyc: 0.0\nlambda_q: 0.0\nlambda_m: 10.0\n"
@@ -110,18 +122,10 @@ def test_fine_tuning_metrics_count_only_when_made_from_the_commits_own_g_t(tmp_p
                 "  finetune_transfer:\n    deps:\n"
                 f"    - path: models/g_target.pt\n      md5: {used}\n")
 
-    def commit(text):
-        _write(tmp_path / "dvc.lock", text)
-        git = ["git", "-C", str(tmp_path), "-c", "user.name=t", "-c", "user.email=t@t"]
-        subprocess.run(git + ["add", "dvc.lock"], check=True)
-        subprocess.run(git + ["commit", "-qm", "x"], check=True)
-        return subprocess.run(git + ["rev-parse", "HEAD"], check=True, capture_output=True,
-                              text=True).stdout.strip()
-
     subprocess.run(["git", "init", "-q", str(tmp_path)], check=True)
-    own = commit(lock("aaa", "aaa"))
-    stale = commit(lock("bbb", "aaa"))  # G_T learned again, fine-tuning not rerun
-    no_finetune = commit("schema: '2.0'\nstages: {}\n")
+    own = _commit_lock(tmp_path, lock("aaa", "aaa"))
+    stale = _commit_lock(tmp_path, lock("bbb", "aaa"))  # G_T learned again, fine-tuning not rerun
+    no_finetune = _commit_lock(tmp_path, "schema: '2.0'\nstages: {}\n")
     assert report.finetune_is_its_own(tmp_path, own)
     assert not report.finetune_is_its_own(tmp_path, stale)
     assert not report.finetune_is_its_own(tmp_path, no_finetune)
@@ -136,21 +140,13 @@ def test_an_experiment_that_learnt_its_own_q_s_is_told_apart_from_one_that_used_
                 "  learn_correspondence:\n    deps:\n"
                 f"    - path: models/q_source.pt\n      md5: {q_used}\n")
 
-    def commit(text):
-        _write(tmp_path / "dvc.lock", text)
-        git = ["git", "-C", str(tmp_path), "-c", "user.name=t", "-c", "user.email=t@t"]
-        subprocess.run(git + ["add", "dvc.lock"], check=True)
-        subprocess.run(git + ["commit", "-qm", "x"], check=True)
-        return subprocess.run(git + ["rev-parse", "HEAD"], check=True, capture_output=True,
-                              text=True).stdout.strip()
-
     subprocess.run(["git", "init", "-q", str(tmp_path)], check=True)
-    base = commit(lock("aaa", "aaa"))
-    source_alone = commit(lock("bbb", "aaa"))  # train_source reran, the correspondence did not
+    base = _commit_lock(tmp_path, lock("aaa", "aaa"))
+    source_alone = _commit_lock(tmp_path, lock("bbb", "aaa"))  # train_source reran, nothing after it
     subprocess.run(["git", "-C", str(tmp_path), "checkout", "-q", base], check=True)
-    whole = commit(lock("ccc", "ccc"))  # every stage reran on the new Q_S
+    whole = _commit_lock(tmp_path, lock("ccc", "ccc"))  # every stage reran on the new Q_S
     subprocess.run(["git", "-C", str(tmp_path), "checkout", "-q", base], check=True)
-    downstream = commit(lock("aaa", "aaa") + "  evaluate: {}\n")  # the baseline's Q_S, used again
+    downstream = _commit_lock(tmp_path, lock("aaa", "aaa") + "  evaluate: {}\n")  # the baseline Q_S again
     assert report.source_ran(tmp_path, source_alone) and report.source_ran(tmp_path, whole)
     assert not report.source_ran(tmp_path, downstream)
     corr = ("train_source", report.Q_SOURCE, "learn_correspondence")
