@@ -26,3 +26,20 @@ def test_one_update_is_timed_in_either_layout_for_frames_and_for_vector_states()
     for params in (load_params(ROOT / "params.yaml"), preset_params("cartpole", ROOT / "params.yaml")):
         for channels_last in (False, True):
             assert 0 < update_milliseconds(params, channels_last, False, 0.1) < 10_000
+
+
+def test_a_rate_counts_the_units_each_call_reports_and_leaves_the_warmup_untimed():
+    import time
+
+    from ktrl.benchmark import per_second
+
+    calls = []
+
+    def step() -> int:
+        calls.append(None)
+        time.sleep(0.01)
+        return 1000 if len(calls) <= 2 else 1  # the two warmup calls report many units
+
+    rate = per_second(step, 0.05, warmup=2)
+    assert len(calls) >= 3
+    assert 0 < rate <= 100  # one unit per call of at least 10 ms: the warmup's units are not counted

@@ -43,15 +43,27 @@ from ktrl.runtime import make_rngs, native_bf16
 from ktrl.unit_range import to_unit
 
 
+def per_second(step, seconds: float, warmup: int = 0) -> float:
+    """Units per second of `step()` (it returns how many units it did: agent steps, updates) over
+    about `seconds`, after `warmup` calls that are not timed."""
+    for _ in range(warmup):
+        step()
+    units, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        units += step()
+    return units / (time.perf_counter() - start)
+
+
 def env_steps_per_second(params: Params, num_envs: int, seconds: float) -> float:
     rng = np.random.default_rng(0)
     with state_format(params.env).open_envs(params.env, num_envs, 0) as envs:
         envs.reset()
-        steps, start = 0, time.perf_counter()
-        while time.perf_counter() - start < seconds:
+
+        def step() -> int:
             envs.step(rng.integers(0, envs.n_actions, num_envs))
-            steps += num_envs
-        return steps / (time.perf_counter() - start)
+            return num_envs
+
+        return per_second(step, seconds)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -118,21 +130,16 @@ def update_milliseconds(params: Params, channels_last: bool, bf16: bool, seconds
         obs = obs.contiguous(memory_format=torch.channels_last)
     actions, returns = torch.randint(0, n_actions, (batch,)), torch.randn(batch)
 
-    def step() -> None:
+    def step() -> int:
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
             q = net(obs)
         loss = 0.5 * (q.gather(1, actions[:, None]).squeeze(1) - returns).pow(2).mean()
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
+        return 1
 
-    for _ in range(3):
-        step()
-    n, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        step()
-        n += 1
-    return 1000.0 * (time.perf_counter() - start) / n
+    return 1000.0 / per_second(step, seconds, warmup=3)
 
 
 def correspondence_steps_per_second(params: Params, generator: str, seconds: float) -> float:
@@ -158,16 +165,11 @@ def correspondence_steps_per_second(params: Params, generator: str, seconds: flo
     pools = (ImagePool(cfg.pool_size, rng), ImagePool(cfg.pool_size, rng))
     loss = LossSettings.of(dataclasses.replace(params, correspondence=cfg))
 
-    def one() -> None:
+    def one() -> int:
         update(models, opts, pools, sample_batch(mem, mem, cfg.batch_size, rng, device), q_net, f, loss, cfg)
+        return 1
 
-    for _ in range(2):
-        one()
-    steps, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        one()
-        steps += 1
-    return steps / (time.perf_counter() - start)
+    return per_second(one, seconds, warmup=2)
 
 
 # (label, generator, correspondence keys changed from the params) of each correspondence line.
@@ -208,13 +210,13 @@ def play_steps_per_second(params: Params, generator: str, changes: dict, cached:
                 return q_net(g(to_unit(torch.from_numpy(obs)))).argmax(1).numpy()
     with envs:
         obs = envs.reset()
-        for _ in range(3):
+
+        def step() -> int:
+            nonlocal obs
             obs = envs.step(policy(obs)).obs
-        steps, start = 0, time.perf_counter()
-        while time.perf_counter() - start < seconds:
-            obs = envs.step(policy(obs)).obs
-            steps += n
-    return steps / (time.perf_counter() - start)
+            return n
+
+        return per_second(step, seconds, warmup=3)
 
 
 def machine() -> str:
