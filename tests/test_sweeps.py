@@ -21,6 +21,7 @@ from ktrl.sweeps import (
     summarize,
     table,
     task_of,
+    with_metrics,
     write,
 )
 
@@ -128,3 +129,52 @@ def test_the_lambda_grid_figure_has_a_panel_per_lambda_m_and_the_paper_s_cells(t
                          for i, p in enumerate(pts)]}
     assert grid_figure(record, tmp_path / "g.png").read_bytes()[:4] == b"\x89PNG"
     assert grid_figure({**record, "grid": grid[:1]}, tmp_path / "h.png") is None
+
+
+def test_a_point_that_learnt_its_own_source_agent_shows_it_and_a_grid_point_does_not(tmp_path: Path):
+    exps = tmp_path / "experiments"
+    exps.mkdir()
+    source = {"eval_mean_reward": 19.3, "env_steps": 1441792, "train_seconds": 1323.6}
+    corr, ev = {"best_eval_reward": 21.0, "wall_seconds": 600.0}, {"transfer_mean_reward": 18.7}
+    for name, ran in (("seeds-seed1", True), ("seeds-seed2", True), ("grid-a", False)):
+        (exps / f"{name}.json").write_text(json.dumps(
+            {"name": name, "source": source, "source_ran": ran, "correspondence": corr, "evaluate": ev}))
+
+    def record(name, names):
+        return {"name": name, "base": "0" * 40, "targets": ["evaluate"],
+                "points": [{"name": n, "sets": [["seed", n[-1]]], "status": "done", "attempts": 1}
+                           for n in names]}
+
+    seeds = with_metrics(record("seeds", ["seeds-seed1", "seeds-seed2"]), exps)
+    assert seeds["summary"]["source eval (20 games)"]["mean"] == 19.3
+    text = table(seeds)
+    assert "source eval (20 games) | source steps | source train s |" in text.splitlines()[2]
+    assert "| 19.30 | 1441792 | 1323.60 |" in text
+    # a point that used the baseline's Q_S: the baseline's source metrics are not its own
+    grid = with_metrics(record("grid", ["grid-a"]), exps)
+    assert "source eval (20 games)" not in grid["summary"] and "source" not in table(grid)
+    assert "transfer (30 games)" in table(grid)
+    # a sweep of train_source alone: only the source agent's columns
+    (exps / "src-seed0.json").write_text(json.dumps(
+        {"name": "src-seed0", "source": source, "source_ran": True, "correspondence": None,
+         "evaluate": None}))
+    alone = table(with_metrics(record("src", ["src-seed0"]), exps)).splitlines()[2]
+    assert "source eval" in alone and "transfer" not in alone and "best eval" not in alone
+
+
+def test_show_write_takes_the_metrics_again_from_the_snapshots(tmp_path: Path, monkeypatch, capsys):
+    from ktrl.sweep import main
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "metrics/experiments").mkdir(parents=True)
+    record = {"name": "s", "base": "0" * 40, "targets": ["train_source"],
+              "points": [{"name": "s-seed0", "sets": [["seed", "0"]], "status": "done", "attempts": 1}]}
+    write(record, tmp_path / "metrics/sweeps")
+    (tmp_path / "metrics/experiments/s-seed0.json").write_text(json.dumps(
+        {"name": "s-seed0", "source": {"eval_mean_reward": 19.5}, "source_ran": True}))
+    main(["show", "s"])
+    assert "19.50" not in capsys.readouterr().out  # show alone reads the record as it was
+    main(["show", "s", "--write"])
+    assert "| 19.50 |" in capsys.readouterr().out
+    saved = read("s", tmp_path / "metrics/sweeps")["points"][0]
+    assert saved["metrics"]["source"]["eval_mean_reward"] == 19.5

@@ -4,6 +4,7 @@ experiment run on a Ray cluster (ktrl.cluster), and the summary of the sweep (kt
     python -m ktrl.sweep run NAME --seeds 0 1 2 3 4 --git-remote URL --dvc-remote URL
     python -m ktrl.sweep run NAME --grid lambda_q=0,1 --grid lambda_cyc=0,1 --target evaluate ...
     python -m ktrl.sweep show NAME          the table of metrics/sweeps/NAME.json again
+    python -m ktrl.sweep show NAME --write  the same, its metrics taken again from metrics/experiments/
 
 `run` runs every point as `dvc exp run --temp` on a worker of the cluster (docs/sweeps.md: how to
 set one up over several machines), pulls the points it finished, snapshots them into
@@ -63,10 +64,17 @@ def main(argv: list[str] | None = None) -> None:
                    help="pull only the points' git refs (metrics, params), not their outputs")
     s = sub.add_parser("show", help="print a sweep's table")
     s.add_argument("name")
+    s.add_argument("--write", action="store_true",
+                   help="take each finished point's metrics again from metrics/experiments/ (after "
+                        "`python -m ktrl.report collect`) and rewrite the sweep's .json, .md and figures")
     args = parser.parse_args(argv)
     try:
         if args.command == "show":
-            print(sweeps.table(sweeps.read(args.name)))
+            record = sweeps.read(args.name)
+            if args.write:
+                for path in sweeps.write(sweeps.with_metrics(record)):
+                    print(path)
+            print(sweeps.table(record))
             return
         sets = [sweeps.parse_setting(t) for t in args.set]
         grid = [sweeps.parse_assignment(g, "--grid") for g in args.grid]

@@ -23,11 +23,16 @@ from ktrl.tables import cell, markdown
 
 SWEEPS = Path("metrics/sweeps")
 EXPERIMENTS = Path("metrics/experiments")
-# (section of an experiment's snapshot, key, column): the figures a sweep is summarised by.
+# (section of an experiment's snapshot, key, column): the figures a sweep is summarised by. The
+# source agent's appear where a point learnt its own Q_S (a seed of the whole pipeline, a sweep of
+# train_source); a table shows the columns that some point of it reports.
 SUMMARY = (("evaluate", "transfer_mean_reward", "transfer (30 games)"),
            ("correspondence", "best_eval_reward", "best eval"),
            ("correspondence", "final_eval_reward", "final eval"),
-           ("correspondence", "wall_seconds", "correspondence wall s"))
+           ("correspondence", "wall_seconds", "correspondence wall s"),
+           ("source", "eval_mean_reward", "source eval (20 games)"),
+           ("source", "env_steps", "source steps"),
+           ("source", "train_seconds", "source train s"))
 # Student's t, two-sided 95%, by degrees of freedom: 1..30, then 40, 60 and 120 (a df between two
 # of these takes the smaller df's value, the wider interval); beyond 120 the normal 1.96.
 _T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160,
@@ -134,14 +139,26 @@ def summarize(record: dict[str, Any]) -> dict[str, dict[str, float | int]]:
     return out
 
 
+def _reported(record: dict[str, Any]) -> list[tuple[str, str, str]]:
+    """The SUMMARY metrics that some point of the sweep reports (all of them for a sweep that has
+    no metrics yet, so that a new sweep's table shows what it will fill in)."""
+    def has(section: str, key: str) -> bool:
+        return any(((p.get("metrics") or {}).get(section) or {}).get(key) is not None
+                   for p in record["points"])
+
+    shown = [m for m in SUMMARY if has(m[0], m[1])]
+    return shown or [m for m in SUMMARY if m[0] != "source"]
+
+
 def table(record: dict[str, Any]) -> str:
     """Every point of the sweep, then one line per summarised metric."""
-    columns = [c for _, _, c in SUMMARY]
+    reported = _reported(record)
+    columns = [c for _, _, c in reported]
     done = sum(p["status"] == "done" for p in record["points"])
     cells = []
     for p in record["points"]:
         m = p.get("metrics") or {}
-        values = [cell((m.get(section) or {}).get(key), 2) for section, key, _ in SUMMARY]
+        values = [cell((m.get(section) or {}).get(key), 2) for section, key, _ in reported]
         sets = ", ".join(f"{k}={v}" for k, v in p["sets"][len(record.get("common", [])):])
         cells.append([p["name"], sets, p["status"], str(p["attempts"]), p.get("worker") or "–",
                       cell(p.get("seconds"), 0), *values])
@@ -276,13 +293,15 @@ def grid_figure(record: dict[str, Any], path: Path) -> Path | None:
 
 
 def with_metrics(record: dict[str, Any], experiments: Path = EXPERIMENTS) -> dict[str, Any]:
-    """The record with each finished point's correspondence and evaluate metrics, from the
-    snapshot that `ktrl.report collect` wrote for it, and the summary over them."""
+    """The record with each finished point's correspondence and evaluate metrics, and its source
+    agent's where the point learnt its own Q_S, from the snapshot that `ktrl.report collect` wrote
+    for it, and the summary over them."""
     for p in record["points"]:
         snap = experiments / f"{p['name']}.json"
         if p["status"] == "done" and snap.is_file():
             data = json.loads(snap.read_text())
-            p["metrics"] = {"correspondence": data.get("correspondence"), "evaluate": data.get("evaluate")}
+            p["metrics"] = {"correspondence": data.get("correspondence"), "evaluate": data.get("evaluate"),
+                            "source": data.get("source") if data.get("source_ran") else None}
     record["summary"] = summarize(record)
     return record
 
