@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from ktrl.errors import KtError
+from ktrl.sweep import main
 from ktrl.sweeps import (
     check_keys,
     grid_figure,
@@ -163,8 +164,6 @@ def test_a_point_that_learnt_its_own_source_agent_shows_it_and_a_grid_point_does
 
 
 def test_show_write_takes_the_metrics_again_from_the_snapshots(tmp_path: Path, monkeypatch, capsys):
-    from ktrl.sweep import main
-
     monkeypatch.chdir(tmp_path)
     (tmp_path / "metrics/experiments").mkdir(parents=True)
     record = {"name": "s", "base": "0" * 40, "targets": ["train_source"],
