@@ -16,6 +16,7 @@ import os
 import platform
 import tempfile
 import time
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -43,7 +44,7 @@ from ktrl.runtime import make_rngs, native_bf16
 from ktrl.unit_range import to_unit
 
 
-def per_second(step, seconds: float, warmup: int = 0) -> float:
+def per_second(step: Callable[[], int], seconds: float, warmup: int = 0) -> float:
     """Units per second of `step()` (it returns how many units it did: agent steps, updates) over
     about `seconds`, after `warmup` calls that are not timed."""
     for _ in range(warmup):
