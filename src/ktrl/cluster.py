@@ -201,7 +201,7 @@ def run_sweep(points: list[Point], job: Job, address: str | None = None, retries
               pull_cache: bool = True, meta: dict[str, Any] | None = None, rerun: bool = False,
               on_update: Callable[[dict[str, Any]], None] = lambda record: None,
               root: Path = Path(".")) -> dict[str, Any]:
-    """Every point on the cluster at `address` (None: a local one on this machine's CPUs); each
+    """Every point on the cluster at `address` (None: a new local one on this machine's CPUs); each
     finished point pulled into `root` and snapshotted into metrics/experiments/; the sweep's record
     (`meta` added to it: how the points were made). A point that the git remote already holds for
     this commit is pulled, not run again, unless `rerun`: a sweep that was stopped goes on where it
@@ -217,7 +217,8 @@ def run_sweep(points: list[Point], job: Job, address: str | None = None, retries
         "points": [{"name": p.name, "sets": [list(s) for s in p.sets], "status": "pending", "attempts": 0}
                    for p in points]}
     by_name = {p["name"]: p for p in record["points"]}
-    ray.init(address=address, log_to_driver=False, include_dashboard=False,
+    # "local": a new cluster of this machine's CPUs even where RAY_ADDRESS is set or `ray start` ran
+    ray.init(address=address or "local", log_to_driver=False, include_dashboard=False,
              **({} if address else {"num_cpus": os.cpu_count()}))
     try:
         _check_fits(ray, job)

@@ -51,7 +51,8 @@ def main(argv: list[str] | None = None) -> None:
     r.add_argument("--git-remote", required=True, help="a git URL every worker and the driver reach")
     r.add_argument("--dvc-remote", required=True, help="a DVC remote URL every worker and the driver reach")
     r.add_argument("--address", default=None,
-                   help="the Ray cluster (host:port of its head, or auto); default: a local one")
+                   help="the Ray cluster: host:port of its head, or auto (RAY_ADDRESS, else the one "
+                        "`ray start` began here); default: a new local one")
     r.add_argument("--cpus-per-point", type=int, default=1,
                    help="CPUs each point takes, and torch's threads in it (default 1)")
     r.add_argument("--gpus-per-point", type=float, default=0.0,
