@@ -134,7 +134,8 @@ finetune:
   eps_start: 0.01       # transfer and naive start from a policy; scratch explores from 1.0
   lr_scale: 1.0         # transfer and naive: the source's learning rate times this
   threshold: -5.0       # mean score of the last 20 games: 16 points or more against the 21 of the opponent
-  stop_after_games: 0   # N > 0: an arm stops once that mean has held the threshold for N games in a row
+  stop_after_games: 20  # an arm stops once that mean has held the threshold for 20 games in a row;
+                        #   0: every arm plays its whole budget (docs/finetuning.md)
   curve_every: 10000
   checkpoint_seconds: 60
 

@@ -40,6 +40,12 @@ def test_compare_arms_by_hand():
     assert out["scratch_censored"] is False
     assert out["first_window_reward_transfer"] == 19.0 and out["final_window_reward_scratch"] == 12.0
     assert out["transfer_ahead_of_scratch_at_every_point"] is True
+    assert out["last_step_transfer"] == 400
+    curves["transfer"] = curves["transfer"][:2]  # stopped early: compared where both were learning
+    out = compare_arms(curves, threshold=10.0, budget=400)
+    assert out["last_step_transfer"] == 200 and out["last_step_scratch"] == 400
+    assert out["final_window_reward_transfer"] == 19.0 and out["training_time_reduction"] == 0.5
+    assert out["transfer_ahead_of_scratch_at_every_point"] is True
     curves["scratch"] = _curve([-21.0, -15.0, 0.0, 5.0])  # scratch never gets there: a bound
     out = compare_arms(curves, threshold=10.0, budget=400)
     assert out["scratch_censored"] is True and out["training_time_reduction"] == 0.5

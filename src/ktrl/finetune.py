@@ -137,7 +137,8 @@ def compare_arms(curves: dict[str, list[dict[str, Any]]], threshold: float, budg
     """metrics/finetune.json: steps to threshold per arm and the training time saved by transfer.
 
     An arm that never reaches the threshold is censored at the budget; the reduction is then a
-    bound, and `scratch_censored` says so.
+    bound, and `scratch_censored` says so. `last_step_*` is each arm's last curve point: the budget,
+    or where `finetune.stop_after_games` stopped it; `final_window_reward_*` is the mean there.
     """
     steps = {arm: steps_to_threshold(curves[arm], threshold, window) for arm in ARMS}
     full = {arm: [p for p in curves[arm] if p["games"] >= window] for arm in ARMS}
@@ -159,5 +160,7 @@ def compare_arms(curves: dict[str, list[dict[str, Any]]], threshold: float, budg
         out[f"first_window_reward_{arm}"] = first[arm]
     for arm in ARMS:
         out[f"final_window_reward_{arm}"] = last[arm]
+    for arm in ARMS:
+        out[f"last_step_{arm}"] = curves[arm][-1]["step"] if curves[arm] else None
     out["transfer_ahead_of_scratch_at_every_point"] = ahead
     return out
