@@ -42,7 +42,8 @@ def test_report_renders_figures_and_the_readme_table(tmp_path, monkeypatch):
     _write(m / "finetune.json", json.dumps({
         "threshold": 10.0, "window_games": 20, "budget_steps": 200, "scratch_censored": True,
         "training_time_reduction": 0.5, "steps_to_threshold_transfer": 100,
-        "steps_to_threshold_naive": None, "steps_to_threshold_scratch": None}))
+        "steps_to_threshold_naive": None, "steps_to_threshold_scratch": None,
+        "last_step_transfer": 120, "last_step_naive": 200, "last_step_scratch": 200}))
     _write(m / "experiments/exp1.json", json.dumps({
         "name": "exp1", "params": {"lambda_cyc": 1, "lambda_q": 1, "lambda_m": 1,
                                    "target.transform": "identity", "correspondence.generator": "resnet"},
@@ -107,7 +108,8 @@ def test_report_renders_figures_and_the_readme_table(tmp_path, monkeypatch):
     assert "| affine+intensity |" in (m / "results.md").read_text()
     assert "| cartpole | CartPole-v1 | signed_permutation | linear | 0, 0, 100 | 500.0 | 500 | – |" in table
     assert "Fine-tuning on CartPole-v1 through a signed_permutation (experiment cartpole)" in table
-    assert "| from scratch | – | – | 80,000 |" in table
+    assert "| from scratch | – | – | 80,000 | – |" in table  # no last_step_*: made before they were
+    assert "| 100 | 120 |" in table and "| not reached | 200 |" in table  # stopped, and at the budget
     assert "about +19 within about 8k steps" in table  # the paper's figure beside Experiment 1
     assert "not reached" in table and "lower bound" in table
     assert os.path.isfile(m / "results.md")

@@ -322,13 +322,15 @@ def finetune_table(f: dict[str, Any] | None = None, task: str = "rotated Pong") 
     cells = []
     for arm, name in (("transfer", "Q_S∘C, C fixed (transfer)"), ("naive", "Q_S without C (naive)"),
                       ("scratch", "from scratch")):
-        steps = f.get(f"steps_to_threshold_{arm}")
+        steps, played = f.get(f"steps_to_threshold_{arm}"), f.get(f"last_step_{arm}")
         cells.append([name, cell(f.get(f"first_window_reward_{arm}")),
                       cell(f.get(f"final_window_reward_{arm}")),
-                      f"{steps:,}" if steps is not None else "not reached"])
-    lines = [f"Fine-tuning on {task}, {f['budget_steps']:,} agent steps per arm, threshold "
+                      f"{steps:,}" if steps is not None else "not reached",
+                      f"{played:,}" if played is not None else "–"])
+    lines = [f"Fine-tuning on {task}, at most {f['budget_steps']:,} agent steps per arm, threshold "
              f"{f['threshold']:g} (mean of the last {f['window_games']} games):", "",
-             *markdown(["arm", "first 20 games", "last 20 games", "steps to threshold"], cells)]
+             *markdown(["arm", "first 20 games", "last 20 games", "steps to threshold", "steps played"],
+                       cells)]
     red = f.get("training_time_reduction")
     lines += ["", f"training_time_reduction = 1 - transfer / scratch = **{cell(red, 3)}**"
               + (" (scratch censored at the budget: a lower bound)" if f.get("scratch_censored") else "")]
