@@ -329,7 +329,7 @@ def finetune_table(f: dict[str, Any] | None = None, task: str = "rotated Pong") 
                       f"{played:,}" if played is not None else "–"])
     lines = [f"Fine-tuning on {task}, at most {f['budget_steps']:,} agent steps per arm, threshold "
              f"{f['threshold']:g} (mean of the last {f['window_games']} games):", "",
-             *markdown(["arm", "first 20 games", "last 20 games", "steps to threshold", "steps played"],
+             *markdown(["arm", "first 20 games", "last 20 games", "steps to threshold", "curve ends at"],
                        cells)]
     red = f.get("training_time_reduction")
     lines += ["", f"training_time_reduction = 1 - transfer / scratch = **{cell(red, 3)}**"
