@@ -21,6 +21,8 @@ source:
   width: 0.5            # 1.0 is the paper's Nature CNN; half width learns Pong 1.3x faster here
   mlp_hidden: 128       # vector-state tasks only
   layer_norm: true
+  conv_norm: map        # map: LayerNorm over a feature map's channels and positions | channels: at each position
+  init: torch           # torch: the layers' default first weights | he: He-normal (docs/source-agent.md)
   bf16: false          # true: bf16 autocast, which pays on a GPU or a CPU with amx_bf16 or avx512_bf16
   eval_games: 20
   eval_epsilon: 0.01
@@ -35,6 +37,7 @@ source:
     rollout_steps: 16
     epochs: 2
     minibatches: 8
+    optimizer: adam       # adam | radam (rectified Adam, as the reference PQN)
     lr: 0.00025
     lr_decay: false
     gamma: 0.99

@@ -35,3 +35,20 @@ def test_weights_of_another_architecture_are_refused(tmp_path):
     torch.save(state, tmp_path / "q.pt")
     with pytest.raises(KtError, match="weights do not fit the recorded architecture"):
         load_qnetwork(tmp_path / "q.pt")
+
+
+def test_the_norm_is_kept_in_the_file_and_an_older_file_without_it_loads_as_map(tmp_path):
+    net = QNetwork(6, 0.25, True, norm="channels")
+    save_qnetwork(tmp_path / "q.pt", net, {})
+    loaded, _ = load_qnetwork(tmp_path / "q.pt")
+    assert loaded.arch["norm"] == "channels"
+    x = torch.rand(2, 4, 84, 84)
+    torch.testing.assert_close(loaded(x), net.eval()(x))
+    old = QNetwork(6, 0.25, True)
+    save_qnetwork(tmp_path / "old.pt", old, {})
+    state = torch.load(tmp_path / "old.pt", weights_only=False)
+    del state["arch"]["norm"]
+    torch.save(state, tmp_path / "old.pt")
+    loaded, _ = load_qnetwork(tmp_path / "old.pt")
+    assert loaded.arch["norm"] == "map"
+    torch.testing.assert_close(loaded(x), old.eval()(x))

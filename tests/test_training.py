@@ -7,6 +7,7 @@ from conftest import ROOT, tiny_params
 from ktrl.checkpoint import Checkpointer
 from ktrl.config import Params, parse
 from ktrl.dqn import train_dqn
+from ktrl.formats.frames.networks import ChannelLayerNorm
 from ktrl.pqn import train_pqn
 from ktrl.runtime import seed_everything
 
@@ -140,3 +141,19 @@ def test_channels_last_is_the_same_learning_up_to_float_rounding(tmp_path):
     conv = nets[True].features[0].weight
     assert conv.is_contiguous(memory_format=torch.channels_last) and not conv.is_contiguous()
     torch.testing.assert_close(_weights(nets[True]), _weights(nets[False]), rtol=1e-4, atol=1e-5)
+
+
+def test_the_reference_network_and_optimizer_are_deterministic_and_each_option_is_live(tmp_path):
+    def run(name, optimizer="radam"):
+        data = tiny_params()
+        data["source"].update(total_steps=512, conv_norm="channels", init="he")
+        data["source"]["pqn"]["optimizer"] = optimizer
+        params = parse(Params, data, "params.yaml: ")
+        ckpt = Checkpointer("t", {"run": name}, root=tmp_path)
+        return train_pqn(params.source, params.env, 0, seed_everything(0), torch.device("cpu"), ckpt,
+                         progress=False).net
+
+    first, again, adam = run("a"), run("b"), run("c", "adam")
+    assert first.arch["norm"] == "channels" and isinstance(first.features[1], ChannelLayerNorm)
+    torch.testing.assert_close(_weights(first), _weights(again), rtol=0, atol=0)
+    assert (_weights(first) - _weights(adam)).abs().max() > 1e-4

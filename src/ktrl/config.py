@@ -56,7 +56,8 @@ class PQNConfig:
     rollout_steps: int = field("steps per environment between updates", ge=1)
     epochs: int = field("passes over each rollout", ge=1)
     minibatches: int = field("minibatches each rollout is split into", ge=1)
-    lr: float = field("Adam learning rate", gt=0.0)
+    optimizer: Literal["adam", "radam"] = field("adam, or radam (rectified Adam, as the reference PQN)")
+    lr: float = field("learning rate of the optimizer", gt=0.0)
     lr_decay: bool = field("decay the learning rate linearly to 0 over total_steps")
     gamma: float = field("discount factor", gt=0.0, le=1.0)
     td_lambda: float = field("lambda of the Q(lambda) returns", ge=0.0, le=1.0)
@@ -95,6 +96,12 @@ class SourceConfig:
     mlp_hidden: int = field("units of each of the two hidden layers of the MLP Q-network (vector "
                             "states)", ge=1)
     layer_norm: bool = field("LayerNorm after every hidden layer (PQN needs it: no target net)")
+    conv_norm: Literal["map", "channels"] = field(
+        "frames: what LayerNorm normalises a convolution's output over: map (its channels and "
+        "positions together) or channels (the channels at each position, as the reference PQN)")
+    init: Literal["torch", "he"] = field(
+        "frames: first weights of the Q-network: torch (the layers' defaults) or he (He-normal, zero "
+        "biases, as the reference PQN)")
     bf16: bool = field("bfloat16 autocast for the network on the CPU (AMX)")
     eval_games: int = field("greedy games played to measure the final agent", ge=20)
     eval_epsilon: float = field("epsilon of the evaluation games", ge=0.0, le=0.01)

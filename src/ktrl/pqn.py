@@ -118,7 +118,8 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
     net = (fmt.q_network(n_actions, obs_shape, cfg) if net is None else net).to(device)
     if p.channels_last:
         net = net.to(memory_format=torch.channels_last)
-    opt = torch.optim.Adam([w for w in net.parameters() if w.requires_grad], lr=p.lr, eps=1e-5)
+    optimizer = torch.optim.RAdam if p.optimizer == "radam" else torch.optim.Adam
+    opt = optimizer([w for w in net.parameters() if w.requires_grad], lr=p.lr, eps=1e-5)
     log = stop.log(num_updates * batch, cfg.curve_every)
     start = 0
     saved = ckpt.load()

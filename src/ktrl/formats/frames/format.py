@@ -68,7 +68,7 @@ class Frames(StateFormat):
         return (states.clamp(0.0, 1.0) * 255.0).round().to(torch.uint8).cpu().numpy()
 
     def q_network(self, n_actions, obs_shape, cfg):
-        return QNetwork(n_actions, cfg.width, cfg.layer_norm)
+        return QNetwork(n_actions, cfg.width, cfg.layer_norm, norm=cfg.conv_norm, init=cfg.init)
 
     def generator(self, cfg, obs_shape):
         return build_generator(cfg.generator, cfg.filters, cfg.blocks, downsampling=cfg.downsampling,
