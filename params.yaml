@@ -28,8 +28,9 @@ source:
   eval_epsilon: 0.01
   eval_envs: 10
   stop_every: 50000     # stop early once stop_games greedy games average stop_score, evaluated at most
-  stop_score: 18.0      #   every N agent steps while the last 20 learning games average it; 0: learn
-  stop_games: 10        #   for total_steps (docs/source-agent.md, "Stopping early")
+  stop_score: 18.0      #   every N agent steps while the last 20 learning games average stop_gate;
+  stop_gate: 18.0       #   0: learn for total_steps (docs/source-agent.md, "Stopping early")
+  stop_games: 10
   curve_every: 20000
   checkpoint_seconds: 60
   pqn:

@@ -101,6 +101,19 @@ def test_an_eval_stop_evaluates_only_on_a_full_window_at_the_score_and_at_most_e
     assert back.evals == log.evals and back.phase_seconds["eval"] >= 0.0
 
 
+def test_a_gate_below_the_score_evaluates_from_a_lower_learning_mean():
+    from ktrl.training import EvalStop
+
+    calls = []
+    stop = EvalStop(every=100, score=5.0, evaluate=lambda net: calls.append(1) or [6.0, 6.0], gate=3.0)
+    net = torch.nn.Linear(1, 1)
+    log = stop.log(1000, 10)
+    log.add_games([2.0] * 20)
+    assert not stop.reached(log, net) and not calls  # a learning mean of 2: below the gate
+    log.add_games([4.0] * 20)
+    assert stop.reached(log, net) and calls == [1]  # 4: under the score, over the gate
+
+
 def test_a_source_run_stops_at_the_first_evaluation_that_scores_and_is_the_run_without_the_stop_until_then(
         tmp_path):
     """CartPole: every game scores 8 or more, so with stop_score 5 the first evaluation after a

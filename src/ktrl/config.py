@@ -107,9 +107,11 @@ class SourceConfig:
     eval_epsilon: float = field("epsilon of the evaluation games", ge=0.0, le=0.01)
     eval_envs: int = field("environments that play the evaluation games in parallel", ge=1)
     stop_every: int = field("0: learn for total_steps; N > 0: while the last 20 learning games average "
-                            "stop_score or more, play stop_games greedy games at most every N agent "
+                            "stop_gate or more, play stop_games greedy games at most every N agent "
                             "steps, and stop once they average stop_score", ge=0)
     stop_score: float = field("the score that stops learning early (with stop_every > 0)")
+    stop_gate: float = field("the mean of the last 20 learning games from which evaluations that may "
+                             "stop learning are played (with stop_every > 0)")
     stop_games: int = field("greedy games of each evaluation that may stop learning early", ge=1)
     curve_every: int = field("agent steps between learning-curve points", ge=1)
     checkpoint_seconds: float = field("wall seconds between checkpoints", gt=0.0)

@@ -48,7 +48,7 @@ def train_source(params: Params, rngs: Rngs, device: torch.device, ckpt: Checkpo
     if cfg.stop_every > 0:
         stop = EvalStop(cfg.stop_every, cfg.stop_score, lambda net: evaluate_q(
             net, params, cfg.stop_games, cfg.eval_epsilon, cfg.eval_envs, params.seed + STOP_EVAL_SEED,
-            device, bf16=cfg.bf16))
+            device, bf16=cfg.bf16), gate=cfg.stop_gate)
     result = train(cfg, params.env, params.seed, rngs, device, ckpt, progress, stop=stop)
     train_seconds = result.log.seconds
     # Evaluation seeds differ from training seeds: the agent is measured on games it never saw.

@@ -79,22 +79,24 @@ NEVER = EarlyStop()
 @dataclass(frozen=True)
 class EvalStop:
     """Stop learning once a greedy evaluation scores `score`. While the mean of the last 20
-    learning games is at least `score` (a full window), and at most once every `every` agent
-    steps, `evaluate(net)` plays its games (on seeds of its own, without drawing from the
-    learner's random streams, so the run up to the stop is the run without it); the run stops
-    when their mean reaches `score`. Every evaluation goes into `log.evals`, and so into the
+    learning games is at least `gate` (a full window; None: `score`), and at most once every
+    `every` agent steps, `evaluate(net)` plays its games (on seeds of its own, without drawing
+    from the learner's random streams, so the run up to the stop is the run without it); the run
+    stops when their mean reaches `score`. Every evaluation goes into `log.evals`, and so into the
     checkpoint."""
 
     every: int
     score: float
     evaluate: Callable[[nn.Module], list[float]]
+    gate: float | None = None
 
     def log(self, total_steps: int, curve_every: int) -> LearningLog:
         return LearningLog(total_steps, curve_every)
 
     def reached(self, log: LearningLog, net: nn.Module) -> bool:
         window_full = len(log.recent) == log.recent.maxlen
-        if not window_full or log.mean_recent() < self.score:
+        gate = self.score if self.gate is None else self.gate
+        if not window_full or log.mean_recent() < gate:
             return False
         if log.evals and log.steps - log.evals[-1]["step"] < self.every:
             return False
