@@ -18,7 +18,7 @@ class ChannelLayerNorm(nn.Module):
         self.norm = nn.LayerNorm(channels)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        # A channels-last map permutes to a contiguous NHWC view: no copy either way.
+        # A channels-last map permutes to a contiguous NHWC view: no copy in that layout.
         return self.norm(x.permute(0, 2, 3, 1)).permute(0, 3, 1, 2)
 
 
