@@ -45,7 +45,7 @@ source:
     td_lambda: 0.65
     eps_start: 1.0
     eps_end: 0.01
-    eps_decay_fraction: 0.1
+    eps_decay_fraction: 0.5   # epsilon at its floor after 1M of the 2M steps (docs/source-agent.md, "Runs")
     max_grad_norm: 10.0
     channels_last: true   # channels-last weights and frames: a faster update on a CPU (docs/source-agent.md)
   dqn:
