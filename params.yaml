@@ -48,6 +48,7 @@ source:
     eps_decay_fraction: 0.5   # epsilon at its floor after 1M of the 2M steps (docs/source-agent.md, "Runs")
     max_grad_norm: 10.0
     channels_last: true   # channels-last weights and frames: a faster update on a CPU (docs/source-agent.md)
+    overlap: false        # true: choose one half's actions while the other half steps (docs/source-agent.md)
   dqn:
     replay_size: 100000
     batch_size: 32

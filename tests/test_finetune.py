@@ -1,4 +1,5 @@
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -95,3 +96,21 @@ def test_finetune_learns_q_and_leaves_g_alone(tmp_path, arm):
     assert result.log.steps >= params.finetune.total_steps
     assert float(g.angle.detach()) == 1.0
     assert any(not torch.equal(a, b) for a, b in zip(q0, q.parameters(), strict=True))
+
+
+def test_finetuning_through_g_with_overlap_is_the_same_run(tmp_path):
+    """Each group of environments gets its own map (its own stream of frames through G)."""
+    nets = []
+    for overlap in (False, True):
+        data = tiny_params()
+        data["source"]["pqn"]["overlap"] = overlap
+        params = parse(Params, data, "params.yaml: ")
+        torch.manual_seed(0)
+        q = QNetwork(6, params.source.width, params.source.layer_norm)
+        g = build_generator("rotation", 4, 1)
+        with torch.no_grad():
+            g.angle.fill_(math.radians(-90.0))
+        finetune(params, "transfer", 1, make_rngs(1), torch.device("cpu"),
+                 Checkpointer("t", {"overlap": overlap}, root=tmp_path), q, g, progress=False)
+        nets.append(torch.cat([w.detach().flatten() for w in q.parameters()]))
+    torch.testing.assert_close(nets[0], nets[1], rtol=0, atol=0)

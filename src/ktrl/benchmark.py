@@ -260,8 +260,9 @@ def play_lines(params: Params, seconds: float) -> None:
 
 
 def learning_lines(params: Params, seconds: float) -> None:
-    """The env-only ceiling and the learners' agent steps/s (PQN's in both memory layouts and through
-    a rotation G_T, with their phases), for the params' game."""
+    """The env-only ceiling and the learners' agent steps/s (PQN's in both memory layouts, with and
+    without acting for one half of the environments while the other steps, and through a rotation
+    G_T, with their phases), for the params' game."""
     cfg = params.source
     ceiling = {}
     for n in sorted({1, cfg.pqn.num_envs}):
@@ -286,6 +287,10 @@ def learning_lines(params: Params, seconds: float) -> None:
         cfg, pqn=dataclasses.replace(cfg.pqn, channels_last=other)))
     print(f"pqn learning, channels_last {str(other):5s}  : "
           f"{of_ceiling(learning_steps_per_second(flipped, 'pqn', seconds))}")
+    stepped = dataclasses.replace(params, source=dataclasses.replace(
+        cfg, pqn=dataclasses.replace(cfg.pqn, overlap=not cfg.pqn.overlap)))
+    print(f"pqn learning, overlap {str(not cfg.pqn.overlap):5s}        : "
+          f"{of_ceiling(learning_steps_per_second(stepped, 'pqn', seconds))}")
     fmt = state_format(params.env)
     if "rotation" in fmt.generators:
         with fmt.open_envs(params.env, 1, 0) as probe:
@@ -314,7 +319,7 @@ def main() -> None:
     torch.set_num_threads(os.cpu_count() or 1)
     cfg = params.source
     print(f"machine: {machine()}, game {params.env.game}, network width {cfg.width}, bf16 {cfg.bf16}, "
-          f"channels_last {cfg.pqn.channels_last}; CPU bf16 {cpu_bf16()}")
+          f"channels_last {cfg.pqn.channels_last}, overlap {cfg.pqn.overlap}; CPU bf16 {cpu_bf16()}")
     if args.only == "correspondence":
         correspondence_lines(params, args.seconds)
         return

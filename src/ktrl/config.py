@@ -68,6 +68,8 @@ class PQNConfig:
     max_grad_norm: float = field("gradient norm clip", gt=0.0)
     channels_last: bool = field("frames: the Q-network's weights and inputs in channels-last memory "
                                 "layout (the same arithmetic; a faster convolution backward on CPUs)")
+    overlap: bool = field("act for one half of the environments while the other half steps in its "
+                          "emulator threads (the same run; faster where the emulators have threads)")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -66,7 +66,14 @@ class MappedEnvs:
         return self.map(self.envs.reset(), stream=True)
 
     def step(self, actions: np.ndarray) -> Step:
-        s = self.envs.step(actions)
+        self.send(actions)
+        return self.recv()
+
+    def send(self, actions: np.ndarray) -> None:
+        self.envs.send(actions)
+
+    def recv(self) -> Step:
+        s = self.envs.recv()
         obs = self.map(s.obs, stream=True)
         final = obs
         done = s.terminated | s.truncated

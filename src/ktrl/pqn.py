@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import math
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,7 +20,7 @@ from torch import nn
 
 from ktrl.checkpoint import Checkpointer, saved_on_interrupt
 from ktrl.config import EnvConfig, SourceConfig, TargetConfig
-from ktrl.envs import Envs, EpisodeTracker
+from ktrl.envs import EnvGroups, Envs, EpisodeTracker
 from ktrl.formats.registry import state_format
 from ktrl.losses import q_lambda_returns
 from ktrl.progress import linear_schedule
@@ -40,6 +41,26 @@ def _q(net: nn.Module, obs: np.ndarray, device: torch.device, cfg: SourceConfig)
     """Q-values of a batch of states, without gradient, as float32 on the CPU."""
     with torch.no_grad(), _autocast(cfg.bf16):
         return net(_layout(torch.from_numpy(obs).to(device), cfg.pqn.channels_last)).float().cpu()
+
+
+@contextmanager
+def _torch_threads(k: int) -> Iterator[None]:
+    """torch's intra-op threads set to `k` inside the block."""
+    before = torch.get_num_threads()
+    if k != before:
+        torch.set_num_threads(k)
+    try:
+        yield
+    finally:
+        if k != before:
+            torch.set_num_threads(before)
+
+
+def acting_threads(overlap: bool, emulator_threads: int) -> int:
+    """torch's threads while acting: all of them, or, where one half of the environments steps
+    while the other's actions are chosen, those the emulators leave free (at least one)."""
+    threads = torch.get_num_threads()
+    return max(1, threads - emulator_threads) if overlap else threads
 
 
 @dataclass
@@ -131,10 +152,14 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
         gen.set_state(saved["gen"])
         start = saved["update"]
         print(f"resuming from checkpoint at step {log.steps}", file=sys.stderr)
+    def open_group(size: int, group_seed: int) -> Envs:
+        group = fmt.open_envs(env_cfg, size, group_seed, target_task)
+        return group if wrap_envs is None else wrap_envs(group)
+
     # A resumed run plays new games: the emulators' state is not part of the checkpoint.
-    envs = fmt.open_envs(env_cfg, n, seed + 7919 * start, target_task)
-    if wrap_envs is not None:
-        envs = wrap_envs(envs)
+    envs = EnvGroups.open(open_group, n, seed + 7919 * start, 2 if p.overlap else 1)
+    act_threads = acting_threads(len(envs.groups) > 1, env_cfg.num_threads)
+    explore, random_actions = np.zeros(n, bool), np.zeros(n, np.int64)
     tracker = EpisodeTracker(n)
     obs = envs.reset()
     if progress:
@@ -162,25 +187,29 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
                 group["lr"] = p.lr * (1.0 - update / num_updates) if p.lr_decay else p.lr
             net.eval()
             ro.trunc_value.zero_()
-            for t in range(horizon):
+
+            def act(t: int, part: slice, seen: np.ndarray, eps: float = eps) -> np.ndarray:
                 with log.phase("act"):
-                    q = _q(net, obs, device, cfg)
-                    greedy = q.argmax(1).numpy()
-                    explore = rng.random(n) < eps
-                    actions = np.where(explore, rng.integers(0, n_actions, n), greedy)
-                with log.phase("env"):
-                    step = envs.step(actions)
-                with log.phase("act"):
-                    ro.obs[t], ro.actions[t], ro.value[t] = obs, actions, q.max(1).values
-                    ro.reward[t] = torch.from_numpy(np.sign(step.reward))
-                    ro.terminated[t] = torch.from_numpy(step.terminated)
-                    ro.cut[t] = torch.from_numpy(step.terminated | step.truncated)
-                    trunc_only = step.truncated & ~step.terminated
-                    if trunc_only.any():
-                        ro.trunc_value[t, torch.from_numpy(trunc_only)] = _q(
-                            net, step.final_obs[trunc_only], device, cfg).max(1).values
-                    log.add_games([ret for _, ret, _ in tracker.update(step.reward, ro.cut[t].numpy())])
-                    obs = step.obs
+                    if part.start == 0:  # step t's draws for all n, in one order however they step
+                        explore[:] = rng.random(n) < eps
+                        random_actions[:] = rng.integers(0, n_actions, n)
+                    q = _q(net, seen, device, cfg)
+                    actions = np.where(explore[part], random_actions[part], q.argmax(1).numpy())
+                    ro.obs[t, part], ro.actions[t, part], ro.value[t, part] = seen, actions, q.max(1).values
+                    return actions
+
+            with _torch_threads(act_threads):
+                for t, step in enumerate(envs.play(obs, horizon, act, log.phase)):
+                    with log.phase("act"):
+                        ro.reward[t] = torch.from_numpy(np.sign(step.reward))
+                        ro.terminated[t] = torch.from_numpy(step.terminated)
+                        ro.cut[t] = torch.from_numpy(step.terminated | step.truncated)
+                        trunc_only = step.truncated & ~step.terminated
+                        if trunc_only.any():
+                            ro.trunc_value[t, torch.from_numpy(trunc_only)] = _q(
+                                net, step.final_obs[trunc_only], device, cfg).max(1).values
+                        log.add_games([ret for _, ret, _ in tracker.update(step.reward, ro.cut[t].numpy())])
+                        obs = step.obs
             with log.phase("learn"):
                 loss_val = _learn(net, opt, ro, obs, cfg, gen, device)
             log.advance(batch, eps=eps, loss=loss_val)

@@ -75,7 +75,15 @@ class AtariEnvs:
         return self.transform(obs)
 
     def step(self, actions: np.ndarray) -> Step:
-        obs, reward, term, trunc, info = self._env.step(np.asarray(actions, dtype=np.int64))
+        self.send(actions)
+        return self.recv()
+
+    def send(self, actions: np.ndarray) -> None:
+        """Start a step; the emulators run it in their own threads until `recv`."""
+        self._env.send(np.asarray(actions, dtype=np.int64))
+
+    def recv(self) -> Step:
+        obs, reward, term, trunc, info = self._env.recv()
         done = term | trunc
         final = info["final_obs"] if done.any() else obs
         return Step(self.transform(obs), reward.astype(np.float32),

@@ -104,12 +104,20 @@ class ClassicEnvs:
         self.obs_shape = (self.dim,)
         self.map_seed = map_seed
         self.map = vector_map(transform, self.dim, map_seed)
+        self._actions = np.zeros(num_envs, np.int64)  # what `send` was given last
 
     def _see(self, states: np.ndarray) -> np.ndarray:
         return self.map.apply(states) if self.transform != "identity" else states.astype(np.float32)
 
     def reset(self) -> np.ndarray:
         return self._see(np.stack([e.reset(seed=self._seed + i)[0] for i, e in enumerate(self._envs)]))
+
+    def send(self, actions: np.ndarray) -> None:
+        """Keep the actions for `recv`, which steps the games (in this thread)."""
+        self._actions = np.array(actions)
+
+    def recv(self) -> Step:
+        return self.step(self._actions)
 
     def step(self, actions: np.ndarray) -> Step:
         n = self.num_envs
