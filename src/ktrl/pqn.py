@@ -152,6 +152,7 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
         gen.set_state(saved["gen"])
         start = saved["update"]
         print(f"resuming from checkpoint at step {log.steps}", file=sys.stderr)
+
     def open_group(size: int, group_seed: int) -> Envs:
         group = fmt.open_envs(env_cfg, size, group_seed, target_task)
         return group if wrap_envs is None else wrap_envs(group)
