@@ -106,10 +106,11 @@ def _learn(net: nn.Module, opt: torch.optim.Optimizer, ro: Rollout, last_obs: np
         perm = torch.randperm(batch, generator=gen)
         for i in range(0, batch, minibatch):
             idx = perm[i:i + minibatch]
+            # index_select, not flat_obs[idx]: the same rows without advanced indexing's slow copy
             with _autocast(cfg.bf16):
-                q = net(_layout(flat_obs[idx].to(device), p.channels_last))
-            q_a = q.gather(1, flat_act[idx].to(device)[:, None]).squeeze(1)
-            loss = 0.5 * (q_a - flat_ret[idx].to(device)).pow(2).mean()
+                q = net(_layout(flat_obs.index_select(0, idx).to(device), p.channels_last))
+            q_a = q.gather(1, flat_act.index_select(0, idx).to(device)[:, None]).squeeze(1)
+            loss = 0.5 * (q_a - flat_ret.index_select(0, idx).to(device)).pow(2).mean()
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(net.parameters(), p.max_grad_norm)
