@@ -69,7 +69,8 @@ class PQNConfig:
     channels_last: bool = field("frames: the Q-network's weights and inputs in channels-last memory "
                                 "layout (the same arithmetic; a faster convolution backward on CPUs)")
     overlap: bool = field("act for one half of the environments while the other half steps in its "
-                          "emulator threads (the same run; faster where the emulators have threads)")
+                          "emulator threads (bit-identical runs on the CPUs measured; pays only where "
+                          "cores are left idle, docs/source-agent.md)")
 
 
 @dataclasses.dataclass(frozen=True)

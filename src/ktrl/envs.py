@@ -95,7 +95,7 @@ class EnvGroups:
         """Yield the Steps of `steps` steps of all N environments from `obs`. `act(t, part, obs)`
         gives the actions of the environments `part` (a slice of the N) at step t from their
         observations; at each step it is called for the groups in order, each group's call while
-        the groups before it step. Step t is yielded before the last group's actions of step t + 1
+        the other groups step. Step t is yielded before the last group's actions of step t + 1
         are chosen. `phase("env")` times the waits on the environments."""
         if steps < 1:
             return
