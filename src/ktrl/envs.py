@@ -55,9 +55,9 @@ class EnvGroups:
 
     As an `Envs` the groups step together. `play` steps them in turn, so that the actions of one
     group are chosen while the others step: on a CPU the policy's forward pass runs beside the
-    emulators instead of after them. Every game, every observation and every action is the same
-    as with one `Envs` of all N (the groups are opened with the seeds that make them the same
-    games), so a run is the same run either way."""
+    emulators instead of after them. The games are those of one `Envs` of all N (the groups are
+    opened with the seeds that make them the same games), so a run is the same run either way
+    wherever the policy's values do not depend on how many states one call is given."""
 
     def __init__(self, groups: Sequence[Envs]):
         self.groups = list(groups)
