@@ -57,6 +57,8 @@ stages:
       --curve metrics/plots/source_curve.csv
     deps:
       - stages/train_source.py
+      - src/ktrl/seeds.py
+      - src/ktrl/runtime.py
       - src/ktrl/source.py
       - src/ktrl/pqn.py
       - src/ktrl/training.py
@@ -97,6 +99,9 @@ stages:
       --metrics metrics/source_memory.json
     deps:
       - stages/collect_memory.py
+      - src/ktrl/seeds.py
+      - src/ktrl/runtime.py
+      - src/ktrl/formats/frames/networks.py
       - src/ktrl/collect.py
       - src/ktrl/memory.py
       - src/ktrl/envs.py
@@ -128,6 +133,8 @@ stages:
       --metrics metrics/target_memory.json
     deps:
       - stages/collect_memory.py
+      - src/ktrl/seeds.py
+      - src/ktrl/runtime.py
       - src/ktrl/collect.py
       - src/ktrl/memory.py
       - src/ktrl/envs.py
@@ -161,6 +168,7 @@ stages:
       --strip metrics/figures/env_model_strip.png
     deps:
       - stages/train_env_model.py
+      - src/ktrl/runtime.py
       - src/ktrl/formats/frames/env_model.py
       - src/ktrl/env_model_fit.py
       - src/ktrl/formats/frames/generators.py
@@ -201,6 +209,9 @@ stages:
       --strips metrics/figures/correspondence_strips
     deps:
       - stages/learn_correspondence.py
+      - src/ktrl/seeds.py
+      - src/ktrl/runtime.py
+      - src/ktrl/q_views.py
       - src/ktrl/correspondence.py
       - src/ktrl/training.py
       - src/ktrl/formats/frames/figures.py
@@ -258,6 +269,8 @@ stages:
       --metrics metrics/evaluate.json
     deps:
       - stages/evaluate.py
+      - src/ktrl/seeds.py
+      - src/ktrl/runtime.py
       - src/ktrl/evaluation.py
       - src/ktrl/correspondence.py
       - src/ktrl/formats/frames/figures.py
@@ -297,6 +310,8 @@ stages:
       --curve metrics/plots/finetune_transfer.csv
     deps:
       - stages/finetune.py
+      - src/ktrl/seeds.py
+      - src/ktrl/runtime.py
       - src/ktrl/finetune.py
       - src/ktrl/pqn.py
       - src/ktrl/training.py
@@ -348,6 +363,8 @@ stages:
       --curve metrics/plots/finetune_naive.csv
     deps:
       - stages/finetune.py
+      - src/ktrl/seeds.py
+      - src/ktrl/runtime.py
       - src/ktrl/finetune.py
       - src/ktrl/pqn.py
       - src/ktrl/training.py
@@ -394,6 +411,8 @@ stages:
       --curve metrics/plots/finetune_scratch.csv
     deps:
       - stages/finetune.py
+      - src/ktrl/seeds.py
+      - src/ktrl/runtime.py
       - src/ktrl/finetune.py
       - src/ktrl/pqn.py
       - src/ktrl/training.py
@@ -456,6 +475,7 @@ stages:
       --g-target models/g_target.pt
     deps:
       - stages/report.py
+      - src/ktrl/seeds.py
       - src/ktrl/report.py
       - src/ktrl/movie.py
       - src/ktrl/formats/base.py

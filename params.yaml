@@ -123,6 +123,7 @@ correspondence:
                         #   generator's search can find the exact map that gradient steps then leave
   eval_games: 5
   eval_envs: 5
+  stop_fraction: 0.9    # stop once the selection games average 0.9 of Q_S's score; 0: all the steps
   log_every: 25
   bf16: false          # true: bf16 autocast, which pays on a GPU or a CPU with amx_bf16 or avx512_bf16
   seed_offset: 0       # this stage's seed is seed + seed_offset: -S correspondence.seed_offset=N

@@ -12,6 +12,7 @@ from ktrl.io import write_json
 from ktrl.params import load_params
 from ktrl.resources import MB, require_free_disk
 from ktrl.runtime import resolve_device, seed_everything
+from ktrl.seeds import TEST
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -26,12 +27,13 @@ def main(argv: list[str] | None = None) -> None:
     seed_everything(params.seed)
     q_net = check_model_fits(args.q_source, *load_qnetwork(args.q_source, device), params.env)
     g_t = load_generator(args.g_target, device)
-    # Seeds unlike those of training and of the evaluations during correspondence learning.
     key = {"seed": params.seed, "env": section_dict(params.env), "target": section_dict(params.target),
            "evaluate": section_dict(params.evaluate)}
     ckpt = Checkpointer("evaluate", key, [args.q_source, args.g_target])
-    scores = evaluate_policies(params, q_net, g_t, device, params.seed + 30_000, ckpt)
-    write_json(args.metrics, summarize(scores))
+    # The test games: no other stage plays these seeds (ktrl.seeds).
+    test_seed = TEST.seed(params.seed, 0, params.evaluate.games)
+    scores = evaluate_policies(params, q_net, g_t, device, test_seed, ckpt)
+    write_json(args.metrics, {**summarize(scores), "test_seed": test_seed})
     ckpt.clear()
 
 

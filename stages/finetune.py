@@ -6,12 +6,13 @@ from __future__ import annotations
 from ktrl.checkpoint import Checkpointer
 from ktrl.cli import run_stage, stage_parser
 from ktrl.config import section_dict
-from ktrl.finetune import ARMS, SEED_OFFSET, finetune
+from ktrl.finetune import ARMS, finetune
 from ktrl.formats.registry import check_model_fits, load_generator, load_qnetwork, save_qnetwork
 from ktrl.io import write_csv, write_json
 from ktrl.params import load_params
 from ktrl.resources import MODEL_STAGE_BYTES, require_free_disk
 from ktrl.runtime import make_rngs, resolve_device, seed_everything
+from ktrl.seeds import FINETUNE
 
 CURVE_COLUMNS = ["step", "games", "reward", "seconds", "eps", "loss"]
 
@@ -33,7 +34,7 @@ def main(argv: list[str] | None = None) -> None:
     require_free_disk(args.model, MODEL_STAGE_BYTES, f"finetune_{args.arm}")
     device = resolve_device(params.device)
     seed_everything(params.seed)  # a new network (arm scratch) draws its weights from here
-    seed = params.seed + SEED_OFFSET
+    seed = FINETUNE.seed(params.seed)  # the arms' games: played by no other stage (ktrl.seeds)
     rngs = make_rngs(seed)
     q_net = (check_model_fits(args.q_source, *load_qnetwork(args.q_source, device), params.env)
              if args.q_source else None)

@@ -8,7 +8,7 @@ from pathlib import Path
 from ktrl.checkpoint import Checkpointer
 from ktrl.cli import run_stage, stage_parser
 from ktrl.config import section_dict
-from ktrl.correspondence import LossSettings, TargetTask, learn_correspondence
+from ktrl.correspondence import LossSettings, TargetTask, learn_correspondence, stop_score
 from ktrl.formats.registry import (
     check_model_fits,
     load_env_model,
@@ -33,7 +33,8 @@ def main(argv: list[str] | None = None) -> None:
     params = load_params(args.params)
     require_free_disk(args.model, MODEL_STAGE_BYTES, "learn_correspondence")
     device = resolve_device(params.device)
-    q_net = check_model_fits(args.q_source, *load_qnetwork(args.q_source, device), params.env)
+    q_net, q_meta = load_qnetwork(args.q_source, device)
+    q_net = check_model_fits(args.q_source, q_net, q_meta, params.env)
     env_model = check_model_fits(args.env_model, load_env_model(args.env_model, device), {}, params.env)
     fmt = state_format(params.env)
     mem_s, _ = read_memory(args.source_memory, expect={"role": "source", "state_format": fmt.name})
@@ -48,7 +49,7 @@ def main(argv: list[str] | None = None) -> None:
     rngs = seed_everything(seed, device)  # after loading: the generators' weights draw from here
     out = learn_correspondence(params.correspondence, LossSettings.of(params), TargetTask.of(params),
                                seed, rngs, q_net, env_model, mem_s, mem_t, device, ckpt,
-                               attrs_t=attrs_t)
+                               attrs_t=attrs_t, stop_score=stop_score(params.correspondence, q_meta))
     with atomic_path(args.strips) as tmp:
         tmp.mkdir()
         evals = {e["step"]: e for e in out.eval_curve}

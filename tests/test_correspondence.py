@@ -247,3 +247,40 @@ def test_eval_at_start_scores_the_searched_generator_before_any_update(tmp_path)
                                mem, mem, torch.device("cpu"), ckpt, progress=False)
     assert [e["step"] for e in out.eval_curve] == [0, 2] and [s for s, _ in out.strips] == [0, 2]
     assert out.metrics["best_step"] in (0, 2) and "affine_theta" in out.metrics
+
+
+def test_the_stop_score_is_a_fraction_of_a_winning_q_s_score():
+    from ktrl.correspondence import stop_score
+
+    cfg = parse(Params, tiny_params(), "params.yaml: ").correspondence
+    on, off = dataclasses.replace(cfg, stop_fraction=0.9), dataclasses.replace(cfg, stop_fraction=0.0)
+    assert stop_score(on, {"eval_mean_reward": 19.5}) == pytest.approx(17.55)
+    assert stop_score(off, {"eval_mean_reward": 19.5}) is None
+    assert stop_score(on, {"eval_mean_reward": -20.0}) is None and stop_score(on, {}) is None
+
+
+@pytest.mark.parametrize("eval_at_start", [False, True])
+def test_learning_stops_at_the_first_evaluation_at_the_stop_score(tmp_path, eval_at_start):
+    """A stop score below any game's score ends learning at the first evaluation (update 0 with
+    eval_at_start), with the G_T of that evaluation kept and the metrics written."""
+    from ktrl.checkpoint import Checkpointer
+    from ktrl.correspondence import TargetTask, learn_correspondence
+    from ktrl.runtime import make_rngs
+
+    params = parse(Params, tiny_params(), "params.yaml: ")
+    cfg = dataclasses.replace(params.correspondence, generator="affine", steps=6, eval_every=2, eval_games=1,
+                              eval_envs=1, eval_at_start=eval_at_start, log_every=4, bf16=False)
+    rng = np.random.default_rng(0)
+    obs = rng.integers(0, 256, (8, 4, 84, 84), dtype=np.uint8)
+    mem = Transitions(obs, rng.integers(0, 6, 8), np.zeros(8, np.float32), np.roll(obs, 1, 0),
+                      np.zeros(8, bool), np.zeros(8, bool))
+    q_net = QNetwork(6, 0.25, True)
+    f = EnvModel(6, 4, 2)
+    f.reset_parameters()
+    ckpt = Checkpointer("c", {}, root=tmp_path)
+    out = learn_correspondence(cfg, LossSettings.of(params), TargetTask.of(params), 0, make_rngs(0), q_net, f,
+                               mem, mem, torch.device("cpu"), ckpt, progress=False, stop_score=-100.0)
+    first = 0 if eval_at_start else 2
+    assert [e["step"] for e in out.eval_curve] == [first] and out.metrics["steps"] == first
+    assert out.metrics["stopped_early"] and out.metrics["best_step"] == first
+    assert [p["step"] for p in out.loss_curve] == ([] if eval_at_start else [2])

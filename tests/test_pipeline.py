@@ -17,6 +17,7 @@ from PIL import Image
 
 from ktrl.memory import read_memory
 from ktrl.presets import apply
+from ktrl.seeds import MEMORY_SOURCE, MEMORY_TARGET, SOURCE_TEST, TEST
 
 STAGES = ["train_source", "collect_source_memory", "collect_target_memory", "train_env_model",
           "learn_correspondence", "evaluate", "finetune_transfer", "finetune_naive", "finetune_scratch",
@@ -76,11 +77,13 @@ def test_repro_then_noop_then_lambda_experiment(repo: Path):
     for key in ("eval_mean_reward", "eval_games", "env_steps", "wall_seconds"):
         assert key in source
     assert source["eval_games"] == 20 and source["env_steps"] >= 1024 and "algo" not in source
+    assert source["test_seed"] == SOURCE_TEST.seed(0)  # games that neither trained nor stopped Q_S
     src, src_attrs = read_memory(repo / "data/memories/source.zarr")
     tgt, tgt_attrs = read_memory(repo / "data/memories/target.zarr")
     assert len(src.action) == len(tgt.action) == 200
     assert src_attrs["policy"] == "q_source_epsilon_greedy" and tgt_attrs["policy"] == "uniform_random"
     assert tgt_attrs["transform"] == "rot90" and src_attrs["transform"] == "identity"
+    assert (src_attrs["env_seed"], tgt_attrs["env_seed"]) == (MEMORY_SOURCE.seed(0), MEMORY_TARGET.seed(0))
     mem = {**read_json(repo / "metrics/source_memory.json"), **read_json(repo / "metrics/target_memory.json")}
     assert mem["source_transitions"] == mem["target_transitions"] == 200
     assert 0 < mem["source_bytes"] < 100e6 and 0 < mem["target_bytes"] < 100e6
@@ -99,7 +102,7 @@ def test_repro_then_noop_then_lambda_experiment(repo: Path):
     for key in ("transfer_mean_reward", "transfer_ci95", "random_mean_reward",
                 "no_correspondence_mean_reward", "source_mean_reward", "games", "transfer_ratio"):
         assert key in evaluation
-    assert evaluation["games"] == 2
+    assert evaluation["games"] == 2 and evaluation["test_seed"] == TEST.seed(0)
     comparison = read_json(repo / "metrics/finetune.json")
     for key in ("threshold", "steps_to_threshold_transfer", "steps_to_threshold_scratch",
                 "steps_to_threshold_naive", "training_time_reduction"):

@@ -13,6 +13,7 @@ from ktrl.config import Params
 from ktrl.formats.registry import check_model_fits, load_qnetwork, state_format
 from ktrl.play import Transitions, collect, epsilon_greedy, greedy_policy, random_policy
 from ktrl.progress import Progress
+from ktrl.seeds import MEMORY_SOURCE, MEMORY_TARGET
 
 Role = Literal["source", "target"]
 
@@ -27,7 +28,7 @@ def collect_memory(params: Params, role: Role, rng: np.random.Generator, device:
     scores of the games that ended while collecting."""
     cfg = params.memory
     transform = "identity" if role == "source" else params.target.transform
-    env_seed = params.seed + (20_000 if role == "source" else 30_000)
+    env_seed = (MEMORY_SOURCE if role == "source" else MEMORY_TARGET).seed(params.seed, 0, cfg.num_envs)
     fmt = state_format(params.env)
     target = None if role == "source" else params.target
     with fmt.open_envs(params.env, cfg.num_envs, env_seed, target) as envs:
@@ -44,6 +45,6 @@ def collect_memory(params: Params, role: Role, rng: np.random.Generator, device:
         data, scores = collect(envs, policy, cfg.transitions, progress)
         progress.close()
         attrs = {"role": role, "env": asdict(params.env), "transform": transform, "policy": name,
-                 "epsilon": epsilon, "seed": params.seed, "n_actions": envs.n_actions,
+                 "epsilon": epsilon, "seed": params.seed, "env_seed": env_seed, "n_actions": envs.n_actions,
                  **fmt.memory_attrs(envs)}
     return data, attrs, scores

@@ -94,7 +94,8 @@ class SourceConfig:
     """Stage train_source: learn Q_S on the source task."""
 
     algo: Literal["pqn", "dqn"] = field("learning algorithm")
-    total_steps: int = field("agent steps of experience (all environments together)", ge=1)
+    total_steps: int = field("agent steps of experience (all environments together); at most the "
+                             "10,000,000 seeds of a range (ktrl.seeds)", ge=1, le=10_000_000)
     width: float = field("channel multiplier of the Nature CNN (1.0: the paper's network)", gt=0.0)
     mlp_hidden: int = field("units of each of the two hidden layers of the MLP Q-network (vector "
                             "states)", ge=1)
@@ -218,6 +219,9 @@ class CorrespondenceConfig:
                                 "searched start that already undoes the target is kept")
     eval_games: int = field("games per evaluation", ge=1)
     eval_envs: int = field("environments that play them in parallel", ge=1)
+    stop_fraction: float = field("stop at the first evaluation whose games average this fraction of "
+                                 "Q_S's own score (only when that score is above 0); 0: learn for "
+                                 "all the steps", ge=0.0, le=1.0)
     log_every: int = field("updates between loss-curve points", ge=1)
     bf16: bool = field("bfloat16 autocast on the CPU")
     seed_offset: int = field("added to the top-level seed for this stage alone: a seed sweep of the "
@@ -238,7 +242,8 @@ class EvaluateConfig:
 class FinetuneConfig:
     """The finetune_* stages: learning the target task from Q_S∘C, and the baselines."""
 
-    total_steps: int = field("agent steps of every arm (the same budget for all)", ge=1)
+    total_steps: int = field("agent steps of every arm (the same budget for all); at most the "
+                             "10,000,000 seeds of a range (ktrl.seeds)", ge=1, le=10_000_000)
     eps_start: float = field("exploration epsilon of the pretrained arms at step 0 (scratch uses "
                              "source's schedule)", ge=0.0, le=1.0)
     lr_scale: float = field("the pretrained arms learn at the source's learning rate times this "

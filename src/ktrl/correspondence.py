@@ -40,6 +40,7 @@ from ktrl.play import Transitions, play_games
 from ktrl.progress import LearningLog
 from ktrl.q_views import PreciseQ
 from ktrl.runtime import Rngs
+from ktrl.seeds import SELECTION
 from ktrl.training import PeriodicSave
 from ktrl.unit_range import to_unit
 
@@ -328,17 +329,30 @@ class LearnerState:
     loss_curve: list[dict[str, Any]] = field(default_factory=list)
     strips: list[tuple[int, np.ndarray]] = field(default_factory=list)
     search: list[float] = field(default_factory=list)  # the search's loss of each first candidate
+    done: bool = False  # an evaluation reached the stop score
+
+
+def stop_score(cfg: CorrespondenceConfig, q_meta: dict[str, Any]) -> float | None:
+    """The selection score at which learning is done: cfg.stop_fraction of Q_S's own test score
+    (its file's eval_mean_reward); None (learn every step) when the fraction is 0, the file has no
+    score, or Q_S scores 0 or less, where a fraction of its score says nothing."""
+    score = q_meta.get("eval_mean_reward")
+    if cfg.stop_fraction <= 0 or score is None or score <= 0:
+        return None
+    return cfg.stop_fraction * float(score)
 
 
 def learn_correspondence(cfg: CorrespondenceConfig, loss: LossSettings, task: TargetTask, seed: int,
                          rngs: Rngs, q_net: nn.Module, env_model: nn.Module, mem_s: Transitions,
                          mem_t: Transitions, device: torch.device, ckpt: Checkpointer, progress: bool = True,
-                         attrs_t: dict[str, Any] | None = None) -> CorrespondenceOutcome:
+                         attrs_t: dict[str, Any] | None = None,
+                         stop_score: float | None = None) -> CorrespondenceOutcome:
     """Learn G_T from the memories through the frozen Q_S and F_S, scoring it on `task` every
     cfg.eval_every updates; `attrs_t` (the target memory's attributes) lets vector states draw
     their pictures against the true target map. Batches, the image pools and the search draw
     from rngs.numpy, instance noise from rngs.torch (on `device`), the networks' initial
-    weights from torch's global generator as the stage seeded it; evaluation games from `seed`."""
+    weights from torch's global generator as the stage seeded it; evaluation games from `seed`.
+    With `stop_score`, learning ends at the first evaluation whose games average at least that."""
     fmt = task.fmt
     rng, noise = rngs
     for frozen in (q_net, env_model):
@@ -369,12 +383,13 @@ def learn_correspondence(cfg: CorrespondenceConfig, loss: LossSettings, task: Ta
         """Q_S(G_T(s)) plays cfg.eval_games games; the best G_T so far is kept."""
         rot = fmt.angle_layer(models.g_t)
         scores = evaluate_transfer(q_net, models.g_t, task, cfg.eval_games, cfg.eval_envs,
-                                   seed + 40_000 + step, device)
+                                   SELECTION.seed(seed, step, cfg.eval_games), device)
         mean = float(np.mean(scores))
         log.add_games(scores)
         state.eval_curve.append({"step": step, "eval_reward": round(mean, 3),
                                  "seconds": round(log.seconds, 1), **({"angle": rot.degrees} if rot else {})})
         state.strips.append((step, picture(models.g_t)))
+        state.done = stop_score is not None and mean >= stop_score
         if mean > state.best:
             state.best, state.best_step = mean, step
             state.best_g_t = {k: v.detach().clone() for k, v in models.g_t.state_dict().items()}
@@ -400,7 +415,7 @@ def learn_correspondence(cfg: CorrespondenceConfig, loss: LossSettings, task: Ta
 
     saver = PeriodicSave(log, cfg.checkpoint_seconds, cfg.steps, save)
     with saved_on_interrupt(save):
-        while state.step < cfg.steps:
+        while state.step < cfg.steps and not state.done:
             step = state.step
             factor = lr_factor(step, cfg.steps, cfg.decay_fraction)
             for opt in opts:
@@ -414,24 +429,28 @@ def learn_correspondence(cfg: CorrespondenceConfig, loss: LossSettings, task: Ta
             state.step = step = step + 1
             rot = fmt.angle_layer(models.g_t)
             extra = {"angle": rot.degrees} if rot is not None else {}
-            if step % cfg.log_every == 0 or step == cfg.steps:
+            if step % cfg.eval_every == 0 or step == cfg.steps:
+                evaluate(step)
+            if step % cfg.log_every == 0 or step == cfg.steps or state.done:
                 state.loss_curve.append({"step": step, **{k: round(v / count, 6) for k, v in sums.items()},
                                          **({"angle_degrees": round(rot.degrees, 3)} if rot else {})})
                 sums, count = dict.fromkeys(sums, 0.0), 0
-            if step % cfg.eval_every == 0 or step == cfg.steps:
-                evaluate(step)
             log.advance(1, total=out["total"], m=out["m"], **extra)
             saver.after(step)
+            if state.done:
+                save()
+                break
     log.close()
     best = copy.deepcopy(models.g_t)
     best.load_state_dict(state.best_g_t)
     best.eval()
-    final = state.loss_curve[-1]
+    final = state.loss_curve[-1] if state.loss_curve else dict.fromkeys((*TERMS, "d"))  # none: no update
     metrics = {  # measurements only: the params are in params.yaml and dvc.lock
         "best_eval_reward": round(state.best, 3),
         "best_step": state.best_step,
         "final_eval_reward": state.eval_curve[-1]["eval_reward"],
         "steps": state.step,
+        "stopped_early": state.step < cfg.steps,
         "wall_seconds": round(log.seconds, 1),
         **{f"final_loss_{k}": final[k] for k in (*TERMS, "d")},
     }

@@ -21,6 +21,7 @@ from ktrl.losses import huber_loss, td_target
 from ktrl.progress import linear_schedule
 from ktrl.replay import ReplayMemory
 from ktrl.runtime import Rngs
+from ktrl.seeds import resumed
 from ktrl.training import NEVER, PeriodicSave, Stop, TrainResult, finish
 
 
@@ -59,7 +60,7 @@ def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
         start, updates = saved["chunk"], saved["updates"]
         print(f"resuming from checkpoint at step {log.steps}", file=sys.stderr)
         envs.close()
-        envs = fmt.open_envs(env_cfg, 1, seed + 7919 * start, target_task)
+        envs = fmt.open_envs(env_cfg, 1, resumed(seed, 1, start), target_task)
         if wrap_envs is not None:
             envs = wrap_envs(envs)
     tracker = EpisodeTracker(1)
@@ -95,13 +96,13 @@ def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
                 with log.phase("env"):
                     step = envs.step(np.array([action]))
                 with log.phase("act"):
-                    done = bool(step.terminated[0] | step.truncated[0])
+                    game_over = bool(step.terminated[0] | step.truncated[0])
                     memory.add(action, float(np.sign(step.reward[0])),
-                               step.final_obs[0] if done else step.obs[0], bool(step.terminated[0]))
+                               step.final_obs[0] if game_over else step.obs[0], bool(step.terminated[0]))
                     filled += 1
-                    log.add_games([ret for _, ret, _ in tracker.update(step.reward, np.array([done]))])
+                    log.add_games([ret for _, ret, _ in tracker.update(step.reward, np.array([game_over]))])
                     obs = step.obs
-                    if done:
+                    if game_over:
                         memory.start_game(obs[0])
                 if filled >= p.learning_starts and step_no % p.train_every == 0:
                     with log.phase("learn"):

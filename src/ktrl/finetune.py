@@ -114,9 +114,6 @@ def arm_start(arm: Arm, q_source: nn.Module | None, g_target: nn.Module | None, 
     return q_source, lambda envs: MappedEnvs(envs, g_target, device, fmt)
 
 
-SEED_OFFSET = 20_000  # a fine-tuning arm's seed is params.seed + SEED_OFFSET: games unseen by Q_S
-
-
 def finetune(params: Params, arm: Arm, seed: int, rngs: Rngs, device: torch.device, ckpt: Checkpointer,
              q_source: nn.Module | None = None, g_target: nn.Module | None = None,
              progress: bool = True) -> TrainResult:

@@ -23,6 +23,7 @@ from ktrl.formats.registry import load_generator, load_qnetwork, state_format
 from ktrl.images import frames_grid, labelled
 from ktrl.io import atomic_path
 from ktrl.params import load_params
+from ktrl.seeds import ILLUSTRATION
 
 MOVIE = Path("metrics/figures/report/transfer.gif")
 
@@ -80,7 +81,7 @@ def write_movie(params: Params, q_source: str | Path, g_target: str | Path, path
     dev = torch.device(device)
     q_net, _ = load_qnetwork(q_source, dev)
     g_t = load_generator(g_target, dev)
-    pictures, scores = record_transfer(params, q_net, g_t, dev, steps, params.seed + 40_000)
+    pictures, scores = record_transfer(params, q_net, g_t, dev, steps, ILLUSTRATION.seed(params.seed))
     title = f"{params.target.transform} {params.env.game}: target s | G_T(s)"
     return save_gif(path, pictures, scores, title)
 

@@ -25,6 +25,7 @@ from ktrl.formats.registry import state_format
 from ktrl.losses import q_lambda_returns
 from ktrl.progress import linear_schedule
 from ktrl.runtime import Rngs
+from ktrl.seeds import resumed
 from ktrl.training import NEVER, PeriodicSave, Stop, TrainResult, finish
 
 
@@ -159,7 +160,7 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
         return group if wrap_envs is None else wrap_envs(group)
 
     # A resumed run plays new games: the emulators' state is not part of the checkpoint.
-    envs = EnvGroups.open(open_group, n, seed + 7919 * start, 2 if p.overlap else 1)
+    envs = EnvGroups.open(open_group, n, resumed(seed, n, start), 2 if p.overlap else 1)
     act_threads = acting_threads(len(envs.groups) > 1, env_cfg.num_threads)
     explore, random_actions = np.zeros(n, bool), np.zeros(n, np.int64)
     tracker = EpisodeTracker(n)

@@ -16,10 +16,8 @@ from ktrl.formats.registry import state_format
 from ktrl.play import epsilon_greedy, greedy_policy, play_games
 from ktrl.pqn import train_pqn
 from ktrl.runtime import Rngs
+from ktrl.seeds import SOURCE_STOP, SOURCE_TEST, SOURCE_TRAIN
 from ktrl.training import NEVER, EvalStop
-
-EVAL_SEED = 10_000       # the final evaluation's games: params.seed + this
-STOP_EVAL_SEED = 30_000  # the games of the evaluations that may stop learning early
 
 
 @dataclass
@@ -41,24 +39,25 @@ def evaluate_q(net: nn.Module, params: Params, games: int, epsilon: float, num_e
 def train_source(params: Params, rngs: Rngs, device: torch.device, ckpt: Checkpointer,
                  progress: bool = True) -> SourceOutcome:
     """Q_S learnt with params.source's algorithm (drawing from `rngs`; environment seeds from
-    params.seed), then scored greedily on games of seeds it never trained on."""
+    params.seed), then scored greedily on games that neither trained nor stopped it (ktrl.seeds)."""
     cfg = params.source
     train = train_pqn if cfg.algo == "pqn" else train_dqn
     stop = NEVER
     if cfg.stop_every > 0:
         stop = EvalStop(cfg.stop_every, cfg.stop_score, lambda net: evaluate_q(
-            net, params, cfg.stop_games, cfg.eval_epsilon, cfg.eval_envs, params.seed + STOP_EVAL_SEED,
+            net, params, cfg.stop_games, cfg.eval_epsilon, cfg.eval_envs, SOURCE_STOP.seed(params.seed),
             device, bf16=cfg.bf16), gate=cfg.stop_gate)
-    result = train(cfg, params.env, params.seed, rngs, device, ckpt, progress, stop=stop)
+    result = train(cfg, params.env, SOURCE_TRAIN.seed(params.seed), rngs, device, ckpt, progress, stop=stop)
     train_seconds = result.log.seconds
-    # Evaluation seeds differ from training seeds: the agent is measured on games it never saw.
+    test_seed = SOURCE_TEST.seed(params.seed, 0, cfg.eval_games)
     scores = evaluate_q(result.net, params, cfg.eval_games, cfg.eval_epsilon, cfg.eval_envs,
-                        params.seed + EVAL_SEED, device, bf16=cfg.bf16)
+                        test_seed, device, bf16=cfg.bf16)
     wall = result.log.seconds
     metrics = {  # measurements only: the params are in params.yaml and dvc.lock
         "eval_mean_reward": round(float(np.mean(scores)), 3),
         "eval_std_reward": round(float(np.std(scores)), 3),
         "eval_games": len(scores),
+        "test_seed": test_seed,
         "env_steps": result.log.steps,
         "train_games": result.log.games,
         "train_seconds": round(train_seconds, 1),

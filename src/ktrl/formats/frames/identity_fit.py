@@ -30,6 +30,7 @@ from ktrl.memory import read_memory
 from ktrl.params import load_params
 from ktrl.play import Transitions
 from ktrl.runtime import seed_everything
+from ktrl.seeds import SELECTION
 from ktrl.unit_range import to_unit
 
 
@@ -65,7 +66,7 @@ def identity_fit(params: Params, q_net: torch.nn.Module, mem: Transitions, rng: 
         opt.step()
         if step % every == 0 or step == updates:
             scores = evaluate_transfer(q_net, g, TargetTask.of(params), games, min(games, cfg.eval_envs),
-                                       params.seed + 1, torch.device("cpu"))
+                                       SELECTION.seed(params.seed, step, games), torch.device("cpu"))
             points.append(FitPoint(step, float(loss.detach()), float(np.mean(scores)),
                                    time.perf_counter() - start))
     return points
