@@ -10,7 +10,8 @@ install:
 install-dev:
 	$(PYTHON) -m pip install -q -e '.[dev]'
 
-repro: install  # every stage's wall time, with the machine's 64-env ceiling: metrics/repro_times.md
+repro: install  # pull what the bundled remote holds, then run what is out of date, each stage timed
+	DVC_NO_ANALYTICS=1 dvc pull --allow-missing
 	DVC_NO_ANALYTICS=1 $(PYTHON) -m ktrl.stage_times metrics/repro_times -- dvc repro
 
 test: install-dev  # the whole suite, the 20 slowest tests listed at the end

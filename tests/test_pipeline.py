@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 import yaml
 from conftest import read_json, run
+from deps_trace import missing_deps, traced_env
 from PIL import Image
 
 from ktrl.memory import read_memory
@@ -64,11 +65,13 @@ def _resumed_at(out: subprocess.CompletedProcess, word: str) -> int:
     return int(lines[0].split(f"{word} ")[1].split()[0])
 
 
-def test_repro_then_noop_then_lambda_experiment(repo: Path):
-    # As `make repro` runs it: through the stage timer, which passes DVC's output on.
+def test_repro_then_noop_then_lambda_experiment(repo: Path, tmp_path: Path):
+    # As `make repro` runs it: through the stage timer, which passes DVC's output on; each stage
+    # traced, so that a file it executes and dvc.yaml does not list as its dep fails the test.
     first = run([sys.executable, "-m", "ktrl.stage_times", "metrics/repro_times", "--ceiling-seconds",
-                 "0.5", "--", "dvc", "repro"], repo)
+                 "0.5", "--", "dvc", "repro"], repo, env=traced_env(tmp_path / "trace", repo))
     assert _ran(first.stdout) == STAGES
+    assert missing_deps(repo, tmp_path / "trace") == {}, "dvc.yaml lacks deps the stages execute"
     times = read_json(repo / "metrics/repro_times.json")
     assert [s["stage"] for s in times["stages"]] == STAGES
     assert all(s["seconds"] > 0 for s in times["stages"]) and times["env_ceiling_steps_per_second"] > 0

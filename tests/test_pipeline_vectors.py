@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 from conftest import read_json, run
+from deps_trace import missing_deps, traced_env
 from test_pipeline import STAGES, _ran
 
 from ktrl.formats.vectors.envs import vector_map
@@ -17,17 +18,18 @@ from ktrl.memory import read_memory
 from ktrl.presets import PRESETS, apply
 
 
-def test_cartpole_pipeline_transfers_through_a_signed_permutation(repo: Path):
+def test_cartpole_pipeline_transfers_through_a_signed_permutation(repo: Path, tmp_path: Path):
     # The preset on the real params.yaml (its real sizes, not the copy's tiny ones), on the CPU.
     base = yaml.safe_load((Path(__file__).resolve().parents[1] / "params.yaml").read_text())
     params = apply(base, {**PRESETS["cartpole"], "device": "cpu"})
     (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     run(["git", "commit", "-qam", "cartpole"], repo)
     start = time.perf_counter()
-    out = run(["dvc", "repro"], repo, timeout=900)
+    out = run(["dvc", "repro"], repo, timeout=900, env=traced_env(tmp_path / "trace", repo))
     seconds = time.perf_counter() - start
-    print(f"cartpole pipeline: {seconds:.0f} s")
+    print(f"cartpole pipeline (traced): {seconds:.0f} s")
     assert _ran(out.stdout) == STAGES
+    assert missing_deps(repo, tmp_path / "trace") == {}, "dvc.yaml lacks deps the stages execute"
 
     _, attrs = read_memory(repo / "data/memories/target.zarr")
     assert attrs["state_format"] == "vectors" and attrs["transform"] == "signed_permutation"

@@ -15,3 +15,19 @@ def test_preset_flags_are_dvc_set_flags_of_real_keys():
     assert params.env.game == "CartPole-v1" and params.correspondence.generator == "linear"
     with pytest.raises(KeyError, match="source.nope: not a params key"):
         apply(yaml.safe_load((ROOT / "params.yaml").read_text()), {"source.nope": 1})
+
+
+@pytest.mark.parametrize("name", ["cartpole", "exp1-fw", "exp1-fw-800", "exp2-rr-fw", "affine-rot90"])
+def test_every_preset_is_a_valid_run_of_the_params(name):
+    params = preset_params(name, ROOT / "params.yaml")
+    assert flags(name) and all(f.startswith("-S ") for f in flags(name))
+    if name.startswith("exp"):
+        assert params.correspondence.framewise and params.memory.source_epsilon == 1.0
+
+
+def test_the_headline_recipes_print_as_they_ran():
+    from ktrl.presets import PRESETS
+
+    assert PRESETS["exp1-fw-800"]["correspondence.steps"] == 800
+    assert PRESETS["exp2-rr-fw"]["correspondence.generator"] == "resnet_rotation"
+    assert "-S correspondence.cycle_noise=0.02" in flags("exp2-rr-fw")

@@ -38,7 +38,7 @@ from ktrl.image_pool import ImagePool
 from ktrl.params import load_params
 from ktrl.play import Transitions
 from ktrl.pqn import train_pqn
-from ktrl.presets import preset_params
+from ktrl.presets import FRAMEWISE_RESNET, preset_params
 from ktrl.q_views import PreciseQ
 from ktrl.runtime import make_rngs, native_bf16
 from ktrl.unit_range import to_unit
@@ -174,10 +174,9 @@ def correspondence_steps_per_second(params: Params, generator: str, seconds: flo
 
 
 # (label, generator, correspondence keys changed from the params) of each correspondence line.
-# The ResNet-family settings of the experiments exp1-fw and exp2-rr-fw (docs/correspondence.md).
-TRANSFER_SETTINGS = {"framewise": True, "filters": 8, "downsampling": 0, "batch_size": 8, "disc_filters": 16,
-                     "feature_weight": 10.0, "cycle_quantize": True, "cycle_noise": 0.02,
-                     "cycle_change_weight": 10.0}
+# The ResNet-family settings of the experiments exp1-fw and exp2-rr-fw (ktrl.presets).
+TRANSFER_SETTINGS = {k.split(".", 1)[1]: v for k, v in FRAMEWISE_RESNET.items()
+                     if k.startswith("correspondence.")}
 CORRESPONDENCE_SETTINGS: list[tuple[str, str, dict]] = [
     ("rotation", "rotation", {}),
     ("resnet", "resnet", {}),

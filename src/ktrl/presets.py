@@ -4,6 +4,10 @@
 
 `cartpole` is the vector-state experiment: CartPole-v1 as the source task, the same task seen
 through a seeded signed permutation of its state as the target, the linear generator.
+`exp1-fw-800` (Experiment 1, identical target) and `exp2-rr-fw` (the paper's ResNet arm of
+Experiment 2) are the frame-wise ResNet recipe of docs/correspondence.md; `exp1-fw` is the same
+recipe at 400 updates; `affine-rot90` the affine generator on rotated Pong
+(docs/structured.md).
 """
 
 from __future__ import annotations
@@ -16,7 +20,34 @@ from typing import Any
 from ktrl.config import Params, lookup, parse, read_yaml
 from ktrl.formats.registry import check_params
 
+# The frame-wise ResNet recipe that makes the ResNet generators transfer (docs/correspondence.md):
+# one single-frame 84x84 ResNet per frame, M_S from random play like M_T, Q_S's feature term, a
+# cycle through noisy uint8 grey levels weighted on moving pixels, a smaller batch and D.
+FRAMEWISE_RESNET: dict[str, Any] = {
+    "memory.source_epsilon": 1.0,
+    "correspondence.framewise": True,
+    "correspondence.filters": 8,
+    "correspondence.downsampling": 0,
+    "correspondence.disc_filters": 16,
+    "correspondence.cycle_change_weight": 10.0,
+    "correspondence.feature_weight": 10.0,
+    "correspondence.cycle_quantize": True,
+    "correspondence.cycle_noise": 0.02,
+    "correspondence.batch_size": 8,
+    "correspondence.lr": 0.0005,
+}
+
 PRESETS: dict[str, dict[str, Any]] = {
+    "exp1-fw": {"lambda_cyc": 1.0, "lambda_q": 1.0, "lambda_m": 1.0, "target.transform": "identity",
+                "correspondence.generator": "resnet", "correspondence.steps": 400, **FRAMEWISE_RESNET},
+    "exp1-fw-800": {"lambda_cyc": 1.0, "lambda_q": 1.0, "lambda_m": 1.0, "target.transform": "identity",
+                    "correspondence.generator": "resnet", "correspondence.steps": 800, **FRAMEWISE_RESNET,
+                    "correspondence.search_batch": 32, "correspondence.eval_games": 10},
+    "exp2-rr-fw": {"lambda_cyc": 1.0, "lambda_q": 0.0, "lambda_m": 1.0, "target.transform": "rot90",
+                   "correspondence.generator": "resnet_rotation", "correspondence.steps": 400,
+                   **FRAMEWISE_RESNET, "correspondence.search_batch": 32},
+    "affine-rot90": {"target.transform": "rot90", "correspondence.generator": "affine",
+                     "correspondence.steps": 600, "correspondence.eval_at_start": True},
     "cartpole": {
         # L_M weighs 100 to the GAN's 1: a 4-number state distribution has near-symmetries the
         # GAN cannot tell apart, and with lambda_m 10 one seed in four stuck in a wrong map.

@@ -1,0 +1,40 @@
+"""Imported at the start of every Python process whose PYTHONPATH holds this folder: with
+KTRL_TRACE set, it records which files under src/ktrl have a function called while the process
+runs, leaving out calls made while a module is being imported, and writes them with the
+process's argv to KTRL_TRACE/<pid>.json at exit (tests/test_pipeline*.py read them)."""
+
+import atexit
+import json
+import os
+import sys
+import threading
+
+_DIR = os.environ.get("KTRL_TRACE")
+if _DIR:
+    _SRC = os.path.join(os.path.abspath(os.environ.get("KTRL_TRACE_SRC", "src")), "ktrl") + os.sep
+    _seen: set = set()
+    _files: set = set()
+    _importing = [0]
+
+    def _profile(frame, event, arg):
+        if event not in ("call", "return"):
+            return
+        code = frame.f_code
+        if code.co_name == "<module>":
+            if frame.f_globals.get("__name__") != "__main__":
+                _importing[0] += 1 if event == "call" else -1
+            return
+        if event == "call" and _importing[0] == 0 and code not in _seen:
+            _seen.add(code)
+            if code.co_filename.startswith(_SRC):
+                _files.add(code.co_filename)
+
+    def _write():
+        sys.setprofile(None)
+        rel = sorted("src/ktrl/" + f[len(_SRC):].replace(os.sep, "/") for f in _files)
+        with open(os.path.join(_DIR, f"{os.getpid()}.json"), "w") as out:
+            json.dump({"argv": sys.argv, "files": rel}, out)
+
+    atexit.register(_write)
+    sys.setprofile(_profile)
+    threading.setprofile(_profile)
