@@ -200,3 +200,23 @@ def test_an_experiment_s_metrics_are_read_whole_from_its_commit(tmp_path):
     got = report._git_json(tmp_path, "HEAD", "metrics/correspondence.json")
     assert got["affine_theta"][1][0] == -1.0 and got["intensity_levels"] == {"87": 168.0}
     assert report._git_json(tmp_path, "HEAD", "metrics/finetune.json") is None
+
+
+def test_an_experiment_s_cached_output_is_read_from_the_dvc_cache(tmp_path):
+    """A metrics file that is a cached DVC output is in no commit: collect reads it through the
+    commit's dvc.lock from the DVC cache."""
+    import subprocess
+
+    def sh(*args):
+        subprocess.run(list(args), cwd=tmp_path, check=True, capture_output=True)
+
+    sh("git", "init", "-q")
+    sh("dvc", "init", "-q")
+    (tmp_path / "make.py").write_text("import json\njson.dump({'best_step': 200}, open('m.json', 'w'))\n")
+    (tmp_path / "dvc.yaml").write_text("stages:\n  s:\n    cmd: python make.py\n    deps: [make.py]\n"
+                                       "    metrics:\n      - m.json\n")
+    sh("dvc", "repro", "-q")
+    sh("git", "add", "-A")
+    sh("git", "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "m")
+    assert report._git_json(tmp_path, "HEAD", "m.json") == {"best_step": 200}
+    assert report._git_json(tmp_path, "HEAD", "absent.json") is None

@@ -28,6 +28,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import dvc.api
 import yaml
 
 from ktrl.config import TargetConfig
@@ -92,9 +93,21 @@ def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 def _git_show(root: Path, rev: str, path: str) -> str:
-    """A file as the commit `rev` holds it ("" if it holds none)."""
+    """A file as the commit `rev` holds it: from git, or from the DVC cache where it is a cached
+    output of that commit's dvc.lock ("" if neither holds it)."""
     proc = subprocess.run(["git", "show", f"{rev}:{path}"], cwd=root, capture_output=True, text=True)
-    return proc.stdout if proc.returncode == 0 else ""
+    if proc.returncode == 0:
+        return proc.stdout
+    data = _dvc_read(root, rev, path)
+    return data.decode() if data is not None else ""
+
+
+def _dvc_read(root: Path, rev: str, path: str) -> bytes | None:
+    """A cached output as the commit `rev` made it, from the local DVC cache (None if absent)."""
+    try:
+        return dvc.api.read(path, repo=str(root), rev=rev, mode="rb")
+    except Exception:  # not an output at rev, or not in the cache: the caller has nothing to read
+        return None
 
 
 def _git_csv(root: Path, rev: str, path: str) -> list[dict[str, str]]:
@@ -148,7 +161,8 @@ def collect_experiments(root: Path = Path("."), rev: str | None = None, out: Pat
     """Write metrics/experiments/<name>.json under `out` (default: `root`) for every named
     experiment of `root`'s current commit (or of `rev`, for experiments based on an earlier
     commit; only those in `names`, when given): the params of PARAM_KEYS and every other one that
-    the experiment changed from its baseline, and its metrics."""
+    the experiment changed from its baseline, all its params (`full_params`), the commit it ran on
+    (`main_rev`) and its metrics."""
     out = root if out is None else out
     cmd = ["dvc", "exp", "show", "--json"] + (["--rev", rev] if rev else [])
     proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True)
@@ -177,8 +191,9 @@ def collect_experiments(root: Path = Path("."), rev: str | None = None, out: Pat
                     for f in METRIC_FILES:
                         metrics[f] = None
                 write_json(out / EXPERIMENTS / f"{name}.json", {
-                    "name": name, "rev": rev["rev"],
+                    "name": name, "rev": rev["rev"], "main_rev": row.get("rev"),
                     "params": {**{k: params.get(k) for k in PARAM_KEYS}, **changed},
+                    "full_params": params,
                     "source": _git_json(root, rev["rev"], "metrics/source.json"),
                     "source_ran": ran,
                     "source_curve": (_git_csv(root, rev["rev"], "metrics/plots/source_curve.csv")
@@ -192,8 +207,9 @@ def collect_experiments(root: Path = Path("."), rev: str | None = None, out: Pat
                                         for arm, _, _ in ARMS} if metrics["metrics/finetune.json"] else {}})
                 best = (metrics["metrics/correspondence.json"] or {}).get("best_step")
                 if best is not None:  # the picture of the kept G_T, as the experiment drew it
-                    png = subprocess.run(["git", "show", f"{rev['rev']}:{STRIPS}/step_{best:06d}.png"],
-                                         cwd=root, capture_output=True).stdout
+                    png = (subprocess.run(["git", "show", f"{rev['rev']}:{STRIPS}/step_{best:06d}.png"],
+                                          cwd=root, capture_output=True).stdout
+                           or _dvc_read(root, rev["rev"], f"{STRIPS}/step_{best:06d}.png"))
                     if png:
                         with atomic_path(out / EXPERIMENT_FIGURES / f"{name}_best_g_t.png") as tmp:
                             tmp.write_bytes(png)
