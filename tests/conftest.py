@@ -19,7 +19,7 @@ from ktrl.runtime import native_bf16
 
 ROOT = Path(__file__).resolve().parents[1]
 SKIP = {".git", ".checkpoints", "models", "data", "metrics", ".pytest_cache", ".ruff_cache",
-        "__pycache__", "dvc.lock", ".venv", "config.local"}
+        "__pycache__", "dvc.lock", ".venv", "config.local", "dvc-remote"}
 
 
 def tiny_params() -> dict:

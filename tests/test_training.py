@@ -170,3 +170,41 @@ def test_the_reference_network_and_optimizer_are_deterministic_and_each_option_i
     assert first.arch["norm"] == "channels" and isinstance(first.features[1], ChannelLayerNorm)
     torch.testing.assert_close(_weights(first), _weights(again), rtol=0, atol=0)
     assert (_weights(first) - _weights(adam)).abs().max() > 1e-4
+
+
+class _StopAt:
+    """Envs that raise KeyboardInterrupt (a Ctrl-C) at their `at`-th step."""
+
+    def __init__(self, envs, at: int):
+        self._envs, self._left = envs, at
+
+    def __getattr__(self, name):
+        return getattr(self._envs, name)
+
+    def step(self, actions):
+        self._left -= 1
+        if self._left == 0:
+            raise KeyboardInterrupt
+        return self._envs.step(actions)
+
+
+def test_a_dqn_run_interrupted_mid_chunk_resumes_at_that_chunk_and_ends_as_an_uninterrupted_one(
+        tmp_path, capsys):
+    """The checkpoint keeps the number of finished chunks (not the game-over flag), so the resumed
+    run restarts the chunk it was in and plays the same steps, with the same curve points, as a run
+    never interrupted (its games differ: the emulators and the replay memory are not saved)."""
+    params = _params(algo="dqn", total_steps=3000, curve_every=1000, checkpoint_seconds=1e6)
+    cpu = torch.device("cpu")
+    whole = train_dqn(params.source, params.env, 0, seed_everything(0), cpu,
+                      Checkpointer("whole", {}, root=tmp_path), progress=False)
+    ckpt = Checkpointer("cut", {}, root=tmp_path)
+    with pytest.raises(KeyboardInterrupt):
+        train_dqn(params.source, params.env, 0, seed_everything(0), cpu, ckpt, progress=False,
+                  wrap_envs=lambda envs: _StopAt(envs, 1500))
+    saved = ckpt.load()
+    assert type(saved["chunk"]) is int and saved["chunk"] == 1
+    capsys.readouterr()
+    resumed = train_dqn(params.source, params.env, 0, seed_everything(0), cpu, ckpt, progress=False)
+    assert "resuming from checkpoint at step 1000" in capsys.readouterr().err
+    assert resumed.log.steps == whole.log.steps == 3000
+    assert [p["step"] for p in resumed.log.curve] == [p["step"] for p in whole.log.curve]

@@ -218,7 +218,8 @@ def collect_experiments(root: Path = Path("."), rev: str | None = None, out: Pat
 
 
 def is_vector(params: dict[str, Any]) -> bool:
-    return "-v" in str(params.get("env.game") or "")
+    """Whether a run's game has vector states, as the registry says (pong where none is named)."""
+    return game_format(str(params.get("env.game") or "pong")).name == "vectors"
 
 
 def _label(params: dict[str, Any]) -> str:
