@@ -1,7 +1,10 @@
 """Imported at the start of every Python process whose PYTHONPATH holds this folder: with
 KTRL_TRACE set, it records which files under src/ktrl have a function called while the process
 runs, leaving out calls made while a module is being imported, and writes them with the
-process's argv to KTRL_TRACE/<pid>.json at exit (tests/test_pipeline*.py read them)."""
+process's argv to KTRL_TRACE/<pid>.json at exit (tests/test_pipeline*.py read them).
+
+sys.settrace sees each Python call once, without C calls; a frame is traced line by line only
+while it is a module body being imported, so that its return closes the import."""
 
 import atexit
 import json
@@ -16,25 +19,30 @@ if _DIR:
     _files: set = set()
     _importing = [0]
 
-    def _profile(frame, event, arg):
-        if event not in ("call", "return"):
-            return
+    def _module_body(frame, event, arg):
+        if event == "return":
+            _importing[0] -= 1
+        return _module_body
+
+    def _call(frame, event, arg):
         code = frame.f_code
         if code.co_name == "<module>":
-            if frame.f_globals.get("__name__") != "__main__":
-                _importing[0] += 1 if event == "call" else -1
-            return
-        if event == "call" and _importing[0] == 0 and code not in _seen:
+            if frame.f_globals.get("__name__") == "__main__":
+                return None
+            _importing[0] += 1
+            return _module_body
+        if _importing[0] == 0 and code not in _seen:
             _seen.add(code)
             if code.co_filename.startswith(_SRC):
                 _files.add(code.co_filename)
+        return None
 
     def _write():
-        sys.setprofile(None)
+        sys.settrace(None)
         rel = sorted("src/ktrl/" + f[len(_SRC):].replace(os.sep, "/") for f in _files)
         with open(os.path.join(_DIR, f"{os.getpid()}.json"), "w") as out:
             json.dump({"argv": sys.argv, "files": rel}, out)
 
     atexit.register(_write)
-    sys.setprofile(_profile)
-    threading.setprofile(_profile)
+    sys.settrace(_call)
+    threading.settrace(_call)
