@@ -8,7 +8,7 @@ from pathlib import Path
 from ktrl.checkpoint import Checkpointer
 from ktrl.cli import run_stage, stage_parser
 from ktrl.config import section_dict
-from ktrl.correspondence import LossSettings, TargetTask, learn_correspondence, stop_score
+from ktrl.correspondence import TERMS, LossSettings, TargetTask, learn_correspondence, stop_score
 from ktrl.formats.registry import (
     check_model_fits,
     load_env_model,
@@ -22,6 +22,8 @@ from ktrl.memory import read_memory
 from ktrl.params import load_params
 from ktrl.resources import MODEL_STAGE_BYTES, require_free_disk
 from ktrl.runtime import resolve_device, seed_everything
+
+LOSS_COLUMNS = ["step", *TERMS, "total", "d"]
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -66,7 +68,8 @@ def main(argv: list[str] | None = None) -> None:
         "lambda_cyc": params.lambda_cyc, "lambda_q": params.lambda_q, "lambda_m": params.lambda_m,
         **out.metrics})
     write_csv(args.eval_curve, out.eval_curve, list(out.eval_curve[0]))
-    write_csv(args.loss_curve, out.loss_curve, list(out.loss_curve[0]))
+    # No point when learning stopped at update 0 (eval_at_start): the header alone.
+    write_csv(args.loss_curve, out.loss_curve, list(out.loss_curve[0]) if out.loss_curve else LOSS_COLUMNS)
     write_json(args.metrics, out.metrics)
     ckpt.clear()
 

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import yaml
 
+import ktrl
+
 TRACER = Path(__file__).resolve().parent / "tracing"
 
 # Modules that cannot change a number a stage writes: argument and params parsing, the checks of
@@ -24,11 +26,13 @@ PLUMBING = {
 }
 
 
-def traced_env(trace_dir: Path, repo: Path) -> dict[str, str]:
-    """The environment that makes every Python process of a run record what it executes."""
+def traced_env(trace_dir: Path) -> dict[str, str]:
+    """The environment that makes every Python process of a run record what it executes of the
+    ktrl it imports (the editable install's src/, wherever the run's copy of the repository is)."""
     trace_dir.mkdir(parents=True, exist_ok=True)
     path = os.pathsep.join(p for p in (str(TRACER), os.environ.get("PYTHONPATH", "")) if p)
-    return {"KTRL_TRACE": str(trace_dir), "KTRL_TRACE_SRC": str(repo / "src"), "PYTHONPATH": path}
+    return {"KTRL_TRACE": str(trace_dir), "KTRL_TRACE_SRC": str(Path(ktrl.__file__).resolve().parents[1]),
+            "PYTHONPATH": path}
 
 
 def missing_deps(repo: Path, trace_dir: Path) -> dict[str, list[str]]:

@@ -69,7 +69,7 @@ def test_repro_then_noop_then_lambda_experiment(repo: Path, tmp_path: Path):
     # As `make repro` runs it: through the stage timer, which passes DVC's output on; each stage
     # traced, so that a file it executes and dvc.yaml does not list as its dep fails the test.
     first = run([sys.executable, "-m", "ktrl.stage_times", "metrics/repro_times", "--ceiling-seconds",
-                 "0.5", "--", "dvc", "repro"], repo, env=traced_env(tmp_path / "trace", repo))
+                 "0.5", "--", "dvc", "repro"], repo, env=traced_env(tmp_path / "trace"))
     assert _ran(first.stdout) == STAGES
     assert missing_deps(repo, tmp_path / "trace") == {}, "dvc.yaml lacks deps the stages execute"
     times = read_json(repo / "metrics/repro_times.json")

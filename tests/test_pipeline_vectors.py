@@ -25,7 +25,7 @@ def test_cartpole_pipeline_transfers_through_a_signed_permutation(repo: Path, tm
     (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     run(["git", "commit", "-qam", "cartpole"], repo)
     start = time.perf_counter()
-    out = run(["dvc", "repro"], repo, timeout=900, env=traced_env(tmp_path / "trace", repo))
+    out = run(["dvc", "repro"], repo, timeout=900, env=traced_env(tmp_path / "trace"))
     seconds = time.perf_counter() - start
     print(f"cartpole pipeline (traced): {seconds:.0f} s")
     assert _ran(out.stdout) == STAGES

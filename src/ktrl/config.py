@@ -225,7 +225,9 @@ class CorrespondenceConfig:
     log_every: int = field("updates between loss-curve points", ge=1)
     bf16: bool = field("bfloat16 autocast on the CPU")
     seed_offset: int = field("added to the top-level seed for this stage alone: a seed sweep of the "
-                             "correspondence that keeps Q_S, the memories and F_S", ge=0)
+                             "correspondence that keeps Q_S, the memories and F_S (at most 1,000,000, "
+                             "so that the selection games stay in their range, ktrl.seeds)",
+                             ge=0, le=1_000_000)
     checkpoint_seconds: float = field("wall seconds between checkpoints", gt=0.0)
 
 

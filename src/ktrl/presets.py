@@ -89,6 +89,8 @@ PRESETS: dict[str, dict[str, Any]] = {
         "correspondence.eval_games": 10,
         "correspondence.eval_envs": 10,
         "correspondence.log_every": 50,
+        # Stop only at Q_S's own score: a perfect 500 in every selection game, which CartPole allows.
+        "correspondence.stop_fraction": 1.0,
         "correspondence.bf16": False,
         "evaluate.games": 30,
         "finetune.total_steps": 400_000,

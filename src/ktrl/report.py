@@ -219,7 +219,10 @@ def collect_experiments(root: Path = Path("."), rev: str | None = None, out: Pat
 
 def is_vector(params: dict[str, Any]) -> bool:
     """Whether a run's game has vector states, as the registry says (pong where none is named)."""
-    return game_format(str(params.get("env.game") or "pong")).name == "vectors"
+    try:
+        return game_format(str(params.get("env.game") or "pong")).name == "vectors"
+    except KtError:  # a game of no format here: not a vector-state run this report can draw
+        return False
 
 
 def _label(params: dict[str, Any]) -> str:
@@ -324,7 +327,7 @@ def ablation_table(rows: list[dict[str, Any]]) -> str:
         cells.append([
             r["name"], str(p.get("target.transform")), str(p.get("correspondence.generator")),
             f"{cell(p.get('lambda_cyc'), 0)}, {cell(p.get('lambda_q'), 0)}, {cell(p.get('lambda_m'), 0)}",
-            others or "–", cell(c.get("steps") or p.get("correspondence.steps")),
+            others or "–", cell(c["steps"] if c.get("steps") is not None else p.get("correspondence.steps")),
             cell(c.get("wall_seconds"), 0), best, transfer])
     return "\n".join(markdown(header, cells))
 

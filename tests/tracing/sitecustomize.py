@@ -4,7 +4,8 @@ runs, leaving out calls made while a module is being imported, and writes them w
 process's argv to KTRL_TRACE/<pid>.json at exit (tests/test_pipeline*.py read them).
 
 sys.settrace sees each Python call once, without C calls; a frame is traced line by line only
-while it is a module body being imported, so that its return closes the import."""
+while it is a module body being imported, so that its return closes the import. A module that a
+stage uses only for its constants, with no function of it called, is not recorded."""
 
 import atexit
 import json
@@ -17,11 +18,11 @@ if _DIR:
     _SRC = os.path.join(os.path.abspath(os.environ.get("KTRL_TRACE_SRC", "src")), "ktrl") + os.sep
     _seen: set = set()
     _files: set = set()
-    _importing = [0]
+    _depth = threading.local()  # module bodies being imported, per thread
 
     def _module_body(frame, event, arg):
         if event == "return":
-            _importing[0] -= 1
+            _depth.n -= 1
         return _module_body
 
     def _call(frame, event, arg):
@@ -29,9 +30,9 @@ if _DIR:
         if code.co_name == "<module>":
             if frame.f_globals.get("__name__") == "__main__":
                 return None
-            _importing[0] += 1
+            _depth.n = getattr(_depth, "n", 0) + 1
             return _module_body
-        if _importing[0] == 0 and code not in _seen:
+        if getattr(_depth, "n", 0) == 0 and code not in _seen:
             _seen.add(code)
             if code.co_filename.startswith(_SRC):
                 _files.add(code.co_filename)
