@@ -1,7 +1,10 @@
-# Code deps list the modules a stage's results depend on; pure plumbing (config parsing, CLI,
-# atomic writes) is left out so that adding a later stage's params does not retrain the agent.
+# Code deps list every module a stage executes (tests/test_pipeline*.py trace the stages and fail
+# on one missing); pure plumbing (tests/deps_trace.py: PLUMBING) is left out, so that adding a later
+# stage's params does not retrain the agent. Every output but the report's is cached, so that the
+# run-cache can restore a stage (dvc push --run-cache; the bundled remote, docs/reproduce.md); the
+# report's pages and figures stay in git, where the README shows them.
 plots:
-  # One declaration per view; the plot files themselves are stage outputs (cache: false).
+  # One declaration per view; the plot files themselves are cached stage outputs.
   - source_curve:
       x: step
       y:
@@ -57,27 +60,29 @@ stages:
       --curve metrics/plots/source_curve.csv
     deps:
       - stages/train_source.py
-      - src/ktrl/seeds.py
-      - src/ktrl/runtime.py
-      - src/ktrl/source.py
-      - src/ktrl/pqn.py
-      - src/ktrl/training.py
+      - src/ktrl/checkpoint.py
       - src/ktrl/dqn.py
-      - src/ktrl/replay.py
-      - src/ktrl/losses.py
-      - src/ktrl/formats/frames/networks.py
-      - src/ktrl/unit_range.py
       - src/ktrl/envs.py
-      - src/ktrl/formats/frames/envs.py
-      - src/ktrl/formats/frames/transforms.py
       - src/ktrl/formats/base.py
-      - src/ktrl/formats/registry.py
+      - src/ktrl/formats/frames/envs.py
       - src/ktrl/formats/frames/format.py
-      - src/ktrl/formats/vectors/format.py
+      - src/ktrl/formats/frames/networks.py
+      - src/ktrl/formats/frames/transforms.py
+      - src/ktrl/formats/registry.py
       - src/ktrl/formats/vectors/envs.py
+      - src/ktrl/formats/vectors/format.py
       - src/ktrl/formats/vectors/networks.py
+      - src/ktrl/losses.py
+      - src/ktrl/modelio.py
       - src/ktrl/play.py
+      - src/ktrl/pqn.py
       - src/ktrl/progress.py
+      - src/ktrl/replay.py
+      - src/ktrl/runtime.py
+      - src/ktrl/seeds.py
+      - src/ktrl/source.py
+      - src/ktrl/training.py
+      - src/ktrl/unit_range.py
     params:
       - seed
       - device
@@ -85,11 +90,9 @@ stages:
       - source
     outs:
       - models/q_source.pt
-      - metrics/plots/source_curve.csv:
-          cache: false
+      - metrics/plots/source_curve.csv
     metrics:
-      - metrics/source.json:
-          cache: false
+      - metrics/source.json
 
   collect_source_memory:
     cmd: >-
@@ -99,21 +102,24 @@ stages:
       --metrics metrics/source_memory.json
     deps:
       - stages/collect_memory.py
-      - src/ktrl/seeds.py
-      - src/ktrl/runtime.py
-      - src/ktrl/formats/frames/networks.py
       - src/ktrl/collect.py
-      - src/ktrl/memory.py
       - src/ktrl/envs.py
-      - src/ktrl/formats/frames/envs.py
-      - src/ktrl/formats/frames/transforms.py
       - src/ktrl/formats/base.py
-      - src/ktrl/formats/registry.py
+      - src/ktrl/formats/frames/envs.py
       - src/ktrl/formats/frames/format.py
-      - src/ktrl/formats/vectors/format.py
+      - src/ktrl/formats/frames/networks.py
+      - src/ktrl/formats/frames/transforms.py
+      - src/ktrl/formats/registry.py
       - src/ktrl/formats/vectors/envs.py
+      - src/ktrl/formats/vectors/format.py
       - src/ktrl/formats/vectors/networks.py
+      - src/ktrl/memory.py
+      - src/ktrl/modelio.py
       - src/ktrl/play.py
+      - src/ktrl/progress.py
+      - src/ktrl/runtime.py
+      - src/ktrl/seeds.py
+      - src/ktrl/unit_range.py
       - models/q_source.pt
     params:
       - seed
@@ -123,8 +129,7 @@ stages:
     outs:
       - data/memories/source.zarr
     metrics:
-      - metrics/source_memory.json:
-          cache: false
+      - metrics/source_memory.json
 
   collect_target_memory:
     cmd: >-
@@ -133,19 +138,20 @@ stages:
       --metrics metrics/target_memory.json
     deps:
       - stages/collect_memory.py
-      - src/ktrl/seeds.py
-      - src/ktrl/runtime.py
       - src/ktrl/collect.py
-      - src/ktrl/memory.py
       - src/ktrl/envs.py
-      - src/ktrl/formats/frames/envs.py
-      - src/ktrl/formats/frames/transforms.py
       - src/ktrl/formats/base.py
-      - src/ktrl/formats/registry.py
+      - src/ktrl/formats/frames/envs.py
       - src/ktrl/formats/frames/format.py
-      - src/ktrl/formats/vectors/format.py
+      - src/ktrl/formats/frames/transforms.py
+      - src/ktrl/formats/registry.py
       - src/ktrl/formats/vectors/envs.py
+      - src/ktrl/formats/vectors/format.py
+      - src/ktrl/memory.py
       - src/ktrl/play.py
+      - src/ktrl/progress.py
+      - src/ktrl/runtime.py
+      - src/ktrl/seeds.py
     params:
       - seed
       - env
@@ -156,8 +162,7 @@ stages:
     outs:
       - data/memories/target.zarr
     metrics:
-      - metrics/target_memory.json:
-          cache: false
+      - metrics/target_memory.json
 
   train_env_model:
     cmd: >-
@@ -168,19 +173,25 @@ stages:
       --strip metrics/figures/env_model_strip.png
     deps:
       - stages/train_env_model.py
-      - src/ktrl/runtime.py
-      - src/ktrl/formats/frames/env_model.py
+      - src/ktrl/checkpoint.py
       - src/ktrl/env_model_fit.py
+      - src/ktrl/formats/base.py
+      - src/ktrl/formats/frames/env_model.py
+      - src/ktrl/formats/frames/envs.py
+      - src/ktrl/formats/frames/format.py
       - src/ktrl/formats/frames/generators.py
       - src/ktrl/formats/frames/structured.py
-      - src/ktrl/unit_range.py
-      - src/ktrl/memory.py
-      - src/ktrl/formats/base.py
+      - src/ktrl/formats/frames/transforms.py
       - src/ktrl/formats/registry.py
-      - src/ktrl/formats/frames/format.py
-      - src/ktrl/formats/vectors/format.py
       - src/ktrl/formats/vectors/env_model.py
+      - src/ktrl/formats/vectors/format.py
       - src/ktrl/formats/vectors/networks.py
+      - src/ktrl/images.py
+      - src/ktrl/memory.py
+      - src/ktrl/modelio.py
+      - src/ktrl/progress.py
+      - src/ktrl/runtime.py
+      - src/ktrl/unit_range.py
       - data/memories/source.zarr
     params:
       - seed
@@ -189,11 +200,9 @@ stages:
       - env_model
     outs:
       - models/env_model.pt
-      - metrics/figures/env_model_strip.png:
-          cache: false
+      - metrics/figures/env_model_strip.png
     metrics:
-      - metrics/env_model.json:
-          cache: false
+      - metrics/env_model.json
 
   learn_correspondence:
     cmd: >-
@@ -209,33 +218,38 @@ stages:
       --strips metrics/figures/correspondence_strips
     deps:
       - stages/learn_correspondence.py
-      - src/ktrl/seeds.py
-      - src/ktrl/runtime.py
-      - src/ktrl/q_views.py
+      - src/ktrl/checkpoint.py
       - src/ktrl/correspondence.py
-      - src/ktrl/training.py
-      - src/ktrl/formats/frames/figures.py
-      - src/ktrl/gan_losses.py
-      - src/ktrl/formats/frames/generators.py
-      - src/ktrl/formats/frames/structured.py
-      - src/ktrl/formats/frames/frame_cache.py
-      - src/ktrl/image_pool.py
-      - src/ktrl/formats/frames/env_model.py
       - src/ktrl/env_model_fit.py
-      - src/ktrl/formats/frames/networks.py
-      - src/ktrl/unit_range.py
       - src/ktrl/envs.py
-      - src/ktrl/formats/frames/envs.py
-      - src/ktrl/formats/frames/transforms.py
-      - src/ktrl/play.py
       - src/ktrl/formats/base.py
-      - src/ktrl/formats/registry.py
+      - src/ktrl/formats/frames/env_model.py
+      - src/ktrl/formats/frames/envs.py
+      - src/ktrl/formats/frames/figures.py
       - src/ktrl/formats/frames/format.py
-      - src/ktrl/formats/vectors/format.py
-      - src/ktrl/formats/vectors/envs.py
-      - src/ktrl/formats/vectors/networks.py
+      - src/ktrl/formats/frames/frame_cache.py
+      - src/ktrl/formats/frames/generators.py
+      - src/ktrl/formats/frames/networks.py
+      - src/ktrl/formats/frames/structured.py
+      - src/ktrl/formats/frames/transforms.py
+      - src/ktrl/formats/registry.py
       - src/ktrl/formats/vectors/env_model.py
+      - src/ktrl/formats/vectors/envs.py
       - src/ktrl/formats/vectors/figures.py
+      - src/ktrl/formats/vectors/format.py
+      - src/ktrl/formats/vectors/networks.py
+      - src/ktrl/gan_losses.py
+      - src/ktrl/image_pool.py
+      - src/ktrl/images.py
+      - src/ktrl/memory.py
+      - src/ktrl/modelio.py
+      - src/ktrl/play.py
+      - src/ktrl/progress.py
+      - src/ktrl/q_views.py
+      - src/ktrl/runtime.py
+      - src/ktrl/seeds.py
+      - src/ktrl/training.py
+      - src/ktrl/unit_range.py
       - models/q_source.pt
       - models/env_model.pt
       - data/memories/source.zarr
@@ -251,15 +265,11 @@ stages:
       - correspondence
     outs:
       - models/g_target.pt
-      - metrics/plots/correspondence_eval.csv:
-          cache: false
-      - metrics/plots/correspondence_losses.csv:
-          cache: false
-      - metrics/figures/correspondence_strips:
-          cache: false
+      - metrics/plots/correspondence_eval.csv
+      - metrics/plots/correspondence_losses.csv
+      - metrics/figures/correspondence_strips
     metrics:
-      - metrics/correspondence.json:
-          cache: false
+      - metrics/correspondence.json
 
   evaluate:
     cmd: >-
@@ -269,26 +279,29 @@ stages:
       --metrics metrics/evaluate.json
     deps:
       - stages/evaluate.py
-      - src/ktrl/seeds.py
-      - src/ktrl/runtime.py
-      - src/ktrl/evaluation.py
+      - src/ktrl/checkpoint.py
       - src/ktrl/correspondence.py
-      - src/ktrl/formats/frames/figures.py
-      - src/ktrl/formats/frames/generators.py
-      - src/ktrl/formats/frames/structured.py
-      - src/ktrl/formats/frames/frame_cache.py
-      - src/ktrl/formats/frames/networks.py
-      - src/ktrl/unit_range.py
       - src/ktrl/envs.py
-      - src/ktrl/formats/frames/envs.py
-      - src/ktrl/formats/frames/transforms.py
-      - src/ktrl/play.py
+      - src/ktrl/evaluation.py
       - src/ktrl/formats/base.py
-      - src/ktrl/formats/registry.py
+      - src/ktrl/formats/frames/envs.py
+      - src/ktrl/formats/frames/figures.py
       - src/ktrl/formats/frames/format.py
-      - src/ktrl/formats/vectors/format.py
+      - src/ktrl/formats/frames/frame_cache.py
+      - src/ktrl/formats/frames/generators.py
+      - src/ktrl/formats/frames/networks.py
+      - src/ktrl/formats/frames/structured.py
+      - src/ktrl/formats/frames/transforms.py
+      - src/ktrl/formats/registry.py
       - src/ktrl/formats/vectors/envs.py
+      - src/ktrl/formats/vectors/format.py
       - src/ktrl/formats/vectors/networks.py
+      - src/ktrl/modelio.py
+      - src/ktrl/play.py
+      - src/ktrl/progress.py
+      - src/ktrl/runtime.py
+      - src/ktrl/seeds.py
+      - src/ktrl/unit_range.py
       - models/q_source.pt
       - models/g_target.pt
     params:
@@ -298,8 +311,7 @@ stages:
       - target
       - evaluate
     metrics:
-      - metrics/evaluate.json:
-          cache: false
+      - metrics/evaluate.json
 
   finetune_transfer:
     cmd: >-
@@ -310,29 +322,31 @@ stages:
       --curve metrics/plots/finetune_transfer.csv
     deps:
       - stages/finetune.py
-      - src/ktrl/seeds.py
-      - src/ktrl/runtime.py
-      - src/ktrl/finetune.py
-      - src/ktrl/pqn.py
-      - src/ktrl/training.py
+      - src/ktrl/checkpoint.py
       - src/ktrl/dqn.py
-      - src/ktrl/replay.py
-      - src/ktrl/losses.py
-      - src/ktrl/formats/frames/networks.py
-      - src/ktrl/unit_range.py
       - src/ktrl/envs.py
-      - src/ktrl/formats/frames/envs.py
-      - src/ktrl/formats/frames/transforms.py
+      - src/ktrl/finetune.py
       - src/ktrl/formats/base.py
-      - src/ktrl/formats/registry.py
+      - src/ktrl/formats/frames/envs.py
       - src/ktrl/formats/frames/format.py
-      - src/ktrl/formats/vectors/format.py
-      - src/ktrl/formats/vectors/envs.py
-      - src/ktrl/formats/vectors/networks.py
-      - src/ktrl/progress.py
-      - src/ktrl/formats/frames/generators.py
-      - src/ktrl/formats/frames/structured.py
       - src/ktrl/formats/frames/frame_cache.py
+      - src/ktrl/formats/frames/generators.py
+      - src/ktrl/formats/frames/networks.py
+      - src/ktrl/formats/frames/structured.py
+      - src/ktrl/formats/frames/transforms.py
+      - src/ktrl/formats/registry.py
+      - src/ktrl/formats/vectors/envs.py
+      - src/ktrl/formats/vectors/format.py
+      - src/ktrl/formats/vectors/networks.py
+      - src/ktrl/losses.py
+      - src/ktrl/modelio.py
+      - src/ktrl/pqn.py
+      - src/ktrl/progress.py
+      - src/ktrl/replay.py
+      - src/ktrl/runtime.py
+      - src/ktrl/seeds.py
+      - src/ktrl/training.py
+      - src/ktrl/unit_range.py
       - models/q_source.pt
       - models/g_target.pt
     params:
@@ -348,11 +362,9 @@ stages:
       - finetune.lr_scale
     outs:
       - models/q_finetune_transfer.pt
-      - metrics/plots/finetune_transfer.csv:
-          cache: false
+      - metrics/plots/finetune_transfer.csv
     metrics:
-      - metrics/finetune_transfer.json:
-          cache: false
+      - metrics/finetune_transfer.json
 
   finetune_naive:
     cmd: >-
@@ -363,26 +375,28 @@ stages:
       --curve metrics/plots/finetune_naive.csv
     deps:
       - stages/finetune.py
-      - src/ktrl/seeds.py
-      - src/ktrl/runtime.py
-      - src/ktrl/finetune.py
-      - src/ktrl/pqn.py
-      - src/ktrl/training.py
+      - src/ktrl/checkpoint.py
       - src/ktrl/dqn.py
-      - src/ktrl/replay.py
-      - src/ktrl/losses.py
-      - src/ktrl/formats/frames/networks.py
-      - src/ktrl/unit_range.py
       - src/ktrl/envs.py
-      - src/ktrl/formats/frames/envs.py
-      - src/ktrl/formats/frames/transforms.py
+      - src/ktrl/finetune.py
       - src/ktrl/formats/base.py
-      - src/ktrl/formats/registry.py
+      - src/ktrl/formats/frames/envs.py
       - src/ktrl/formats/frames/format.py
-      - src/ktrl/formats/vectors/format.py
+      - src/ktrl/formats/frames/networks.py
+      - src/ktrl/formats/frames/transforms.py
+      - src/ktrl/formats/registry.py
       - src/ktrl/formats/vectors/envs.py
+      - src/ktrl/formats/vectors/format.py
       - src/ktrl/formats/vectors/networks.py
+      - src/ktrl/losses.py
+      - src/ktrl/modelio.py
+      - src/ktrl/pqn.py
       - src/ktrl/progress.py
+      - src/ktrl/replay.py
+      - src/ktrl/runtime.py
+      - src/ktrl/seeds.py
+      - src/ktrl/training.py
+      - src/ktrl/unit_range.py
       - models/q_source.pt
     params:
       - seed
@@ -397,11 +411,9 @@ stages:
       - finetune.lr_scale
     outs:
       - models/q_finetune_naive.pt
-      - metrics/plots/finetune_naive.csv:
-          cache: false
+      - metrics/plots/finetune_naive.csv
     metrics:
-      - metrics/finetune_naive.json:
-          cache: false
+      - metrics/finetune_naive.json
 
   finetune_scratch:
     cmd: >-
@@ -411,26 +423,28 @@ stages:
       --curve metrics/plots/finetune_scratch.csv
     deps:
       - stages/finetune.py
-      - src/ktrl/seeds.py
-      - src/ktrl/runtime.py
-      - src/ktrl/finetune.py
-      - src/ktrl/pqn.py
-      - src/ktrl/training.py
+      - src/ktrl/checkpoint.py
       - src/ktrl/dqn.py
-      - src/ktrl/replay.py
-      - src/ktrl/losses.py
-      - src/ktrl/formats/frames/networks.py
-      - src/ktrl/unit_range.py
       - src/ktrl/envs.py
-      - src/ktrl/formats/frames/envs.py
-      - src/ktrl/formats/frames/transforms.py
+      - src/ktrl/finetune.py
       - src/ktrl/formats/base.py
-      - src/ktrl/formats/registry.py
+      - src/ktrl/formats/frames/envs.py
       - src/ktrl/formats/frames/format.py
-      - src/ktrl/formats/vectors/format.py
+      - src/ktrl/formats/frames/networks.py
+      - src/ktrl/formats/frames/transforms.py
+      - src/ktrl/formats/registry.py
       - src/ktrl/formats/vectors/envs.py
+      - src/ktrl/formats/vectors/format.py
       - src/ktrl/formats/vectors/networks.py
+      - src/ktrl/losses.py
+      - src/ktrl/modelio.py
+      - src/ktrl/pqn.py
       - src/ktrl/progress.py
+      - src/ktrl/replay.py
+      - src/ktrl/runtime.py
+      - src/ktrl/seeds.py
+      - src/ktrl/training.py
+      - src/ktrl/unit_range.py
     params:
       - seed
       - device
@@ -442,11 +456,9 @@ stages:
       - finetune.checkpoint_seconds
     outs:
       - models/q_finetune_scratch.pt
-      - metrics/plots/finetune_scratch.csv:
-          cache: false
+      - metrics/plots/finetune_scratch.csv
     metrics:
-      - metrics/finetune_scratch.json:
-          cache: false
+      - metrics/finetune_scratch.json
 
   compare_finetune:
     cmd: >-
@@ -458,6 +470,12 @@ stages:
     deps:
       - stages/compare_finetune.py
       - src/ktrl/finetune.py
+      - src/ktrl/formats/base.py
+      - src/ktrl/formats/frames/envs.py
+      - src/ktrl/formats/frames/format.py
+      - src/ktrl/formats/frames/transforms.py
+      - src/ktrl/formats/registry.py
+      - src/ktrl/formats/vectors/format.py
       - metrics/plots/finetune_transfer.csv
       - metrics/plots/finetune_naive.csv
       - metrics/plots/finetune_scratch.csv
@@ -465,8 +483,7 @@ stages:
       - finetune.threshold
       - finetune.total_steps
     metrics:
-      - metrics/finetune.json:
-          cache: false
+      - metrics/finetune.json
 
   report:
     cmd: >-
@@ -475,18 +492,26 @@ stages:
       --g-target models/g_target.pt
     deps:
       - stages/report.py
-      - src/ktrl/seeds.py
-      - src/ktrl/report.py
-      - src/ktrl/movie.py
+      - src/ktrl/envs.py
       - src/ktrl/formats/base.py
-      - src/ktrl/formats/registry.py
-      - src/ktrl/formats/frames/format.py
-      - src/ktrl/formats/frames/generators.py
-      - src/ktrl/formats/frames/structured.py
+      - src/ktrl/formats/frames/envs.py
       - src/ktrl/formats/frames/figures.py
-      - src/ktrl/formats/frames/transforms.py
+      - src/ktrl/formats/frames/format.py
       - src/ktrl/formats/frames/frame_cache.py
+      - src/ktrl/formats/frames/generators.py
+      - src/ktrl/formats/frames/networks.py
+      - src/ktrl/formats/frames/structured.py
+      - src/ktrl/formats/frames/transforms.py
+      - src/ktrl/formats/registry.py
+      - src/ktrl/formats/vectors/format.py
       - src/ktrl/images.py
+      - src/ktrl/modelio.py
+      - src/ktrl/movie.py
+      - src/ktrl/report.py
+      - src/ktrl/runtime.py
+      - src/ktrl/seeds.py
+      - src/ktrl/tables.py
+      - src/ktrl/unit_range.py
       - models/q_source.pt
       - models/g_target.pt
       - metrics/correspondence.json

@@ -190,11 +190,15 @@ class _StopAt:
 
 def test_a_dqn_run_interrupted_mid_chunk_resumes_at_that_chunk_and_ends_as_an_uninterrupted_one(
         tmp_path, capsys):
-    """The checkpoint keeps the number of finished chunks (not the game-over flag), so the resumed
-    run restarts the chunk it was in and plays the same steps, with the same curve points, as a run
-    never interrupted (its games differ: the emulators and the replay memory are not saved)."""
+    """The checkpoint holds the state at the end of the last finished chunk, with that chunk's
+    number (not the game-over flag): the very network a run of that many chunks ends with. The
+    resumed run replays the chunk it was in and plays the same steps, with the same curve points,
+    as a run never interrupted (its games differ: the emulators and the replay memory are not
+    saved)."""
     params = _params(algo="dqn", total_steps=3000, curve_every=1000, checkpoint_seconds=1e6)
     cpu = torch.device("cpu")
+    one_chunk = train_dqn(_params(algo="dqn", total_steps=1000, curve_every=1000).source, params.env, 0,
+                          seed_everything(0), cpu, Checkpointer("one", {}, root=tmp_path), progress=False)
     whole = train_dqn(params.source, params.env, 0, seed_everything(0), cpu,
                       Checkpointer("whole", {}, root=tmp_path), progress=False)
     ckpt = Checkpointer("cut", {}, root=tmp_path)
@@ -203,6 +207,8 @@ def test_a_dqn_run_interrupted_mid_chunk_resumes_at_that_chunk_and_ends_as_an_un
                   wrap_envs=lambda envs: _StopAt(envs, 1500))
     saved = ckpt.load()
     assert type(saved["chunk"]) is int and saved["chunk"] == 1
+    for name, w in one_chunk.net.state_dict().items():
+        torch.testing.assert_close(saved["net"][name], w, rtol=0, atol=0)
     capsys.readouterr()
     resumed = train_dqn(params.source, params.env, 0, seed_everything(0), cpu, ckpt, progress=False)
     assert "resuming from checkpoint at step 1000" in capsys.readouterr().err

@@ -72,10 +72,17 @@ def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
     loss_val = float("nan")
     done = start
 
-    def save() -> None:  # the state after `done` finished chunks
-        ckpt.save({"net": net.state_dict(), "target": target.state_dict(), "opt": opt.state_dict(),
-                   "log": log.state(), "rng": rng.bit_generator.state, "chunk": done,
-                   "updates": updates})
+    def state() -> dict:  # the state after `done` finished chunks
+        return copy.deepcopy({"net": net.state_dict(), "target": target.state_dict(), "opt": opt.state_dict(),
+                              "log": log.state(), "rng": rng.bit_generator.state, "chunk": done,
+                              "updates": updates})
+
+    # What a checkpoint holds: the state at the end of the last finished chunk, also when a
+    # Ctrl-C comes in the middle of one, so that the resumed run replays that chunk from it.
+    boundary = state()
+
+    def save() -> None:
+        ckpt.save(boundary)
 
     saver = PeriodicSave(log, cfg.checkpoint_seconds, num_chunks, save)
 
@@ -124,5 +131,6 @@ def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
                             target.load_state_dict(net.state_dict())
             log.advance(chunk, eps=eps, loss=loss_val)
             done = c + 1
+            boundary = state()
             saver.after(done)
     return finish(envs, log, net)
