@@ -226,15 +226,16 @@ def test_search_undoes_a_known_change_of_synthetic_frames(kind, spec, kw):
         torch.testing.assert_close(undone, template, atol=1e-6, rtol=0)
 
 
-def test_eval_at_start_scores_the_searched_generator_before_any_update(tmp_path):
-    """With eval_at_start, update 0 (the search's result) is evaluated and can be the G_T kept."""
+def _affine_run(tmp_path, stop_score: float | None = None, **changes):
+    """learn_correspondence with the affine generator on 8 random stacks through an untrained Q_S
+    and F_S, one game per evaluation, `changes` to the tiny correspondence params."""
     from ktrl.checkpoint import Checkpointer
     from ktrl.correspondence import TargetTask, learn_correspondence
     from ktrl.runtime import make_rngs
 
     params = parse(Params, tiny_params(), "params.yaml: ")
-    cfg = dataclasses.replace(params.correspondence, generator="affine", steps=2, eval_every=2, eval_games=1,
-                              eval_envs=1, eval_at_start=True, bf16=False)
+    cfg = dataclasses.replace(params.correspondence, generator="affine", eval_games=1, eval_envs=1,
+                              bf16=False, **changes)
     rng = np.random.default_rng(0)
     obs = rng.integers(0, 256, (8, 4, 84, 84), dtype=np.uint8)
     mem = Transitions(obs, rng.integers(0, 6, 8), np.zeros(8, np.float32), np.roll(obs, 1, 0),
@@ -243,11 +244,15 @@ def test_eval_at_start_scores_the_searched_generator_before_any_update(tmp_path)
     f = EnvModel(6, 4, 2)
     f.reset_parameters()
     ckpt = Checkpointer("c", {}, root=tmp_path)
-    out = learn_correspondence(cfg, LossSettings.of(params), TargetTask.of(params), 0, make_rngs(0), q_net, f,
-                               mem, mem, torch.device("cpu"), ckpt, progress=False)
+    return learn_correspondence(cfg, LossSettings.of(params), TargetTask.of(params), 0, make_rngs(0), q_net,
+                                f, mem, mem, torch.device("cpu"), ckpt, progress=False, stop_score=stop_score)
+
+
+def test_eval_at_start_scores_the_searched_generator_before_any_update(tmp_path):
+    """With eval_at_start, update 0 (the search's result) is evaluated and can be the G_T kept."""
+    out = _affine_run(tmp_path, steps=2, eval_every=2, eval_at_start=True)
     assert [e["step"] for e in out.eval_curve] == [0, 2] and [s for s, _ in out.strips] == [0, 2]
     assert out.metrics["best_step"] in (0, 2) and "affine_theta" in out.metrics
-
 
 def test_the_stop_score_is_a_fraction_of_a_winning_q_s_score():
     from ktrl.correspondence import stop_score
@@ -263,23 +268,8 @@ def test_the_stop_score_is_a_fraction_of_a_winning_q_s_score():
 def test_learning_stops_at_the_first_evaluation_at_the_stop_score(tmp_path, eval_at_start):
     """A stop score below any game's score ends learning at the first evaluation (update 0 with
     eval_at_start), with the G_T of that evaluation kept and the metrics written."""
-    from ktrl.checkpoint import Checkpointer
-    from ktrl.correspondence import TargetTask, learn_correspondence
-    from ktrl.runtime import make_rngs
-
-    params = parse(Params, tiny_params(), "params.yaml: ")
-    cfg = dataclasses.replace(params.correspondence, generator="affine", steps=6, eval_every=2, eval_games=1,
-                              eval_envs=1, eval_at_start=eval_at_start, log_every=4, bf16=False)
-    rng = np.random.default_rng(0)
-    obs = rng.integers(0, 256, (8, 4, 84, 84), dtype=np.uint8)
-    mem = Transitions(obs, rng.integers(0, 6, 8), np.zeros(8, np.float32), np.roll(obs, 1, 0),
-                      np.zeros(8, bool), np.zeros(8, bool))
-    q_net = QNetwork(6, 0.25, True)
-    f = EnvModel(6, 4, 2)
-    f.reset_parameters()
-    ckpt = Checkpointer("c", {}, root=tmp_path)
-    out = learn_correspondence(cfg, LossSettings.of(params), TargetTask.of(params), 0, make_rngs(0), q_net, f,
-                               mem, mem, torch.device("cpu"), ckpt, progress=False, stop_score=-100.0)
+    out = _affine_run(tmp_path, stop_score=-100.0, steps=6, eval_every=2, eval_at_start=eval_at_start,
+                      log_every=4)
     first = 0 if eval_at_start else 2
     assert [e["step"] for e in out.eval_curve] == [first] and out.metrics["steps"] == first
     assert out.metrics["stopped_early"] and out.metrics["best_step"] == first
