@@ -192,13 +192,14 @@ def _pong_like_template() -> np.ndarray:
 
 @pytest.mark.parametrize(("kind", "spec", "kw"), [
     ("affine", "hflip", {}), ("affine", "transpose", {}), ("affine", "zoom", {"zoom": 1.2}),
+    ("affine", "shift", {"shift": [6, -4]}), ("affine", "rot90+shift", {"shift": [6, -4]}),
     ("intensity", "gamma", {"gamma": 2.0}), ("intensity", "invert", {}),
     ("affine+intensity", "rot90+invert", {}),
 ])
 def test_search_undoes_a_known_change_of_synthetic_frames(kind, spec, kw):
     """F predicts a fixed source-like frame; the target sees it through a transform. The search
-    finds the map that undoes it from the data alone: the mirror exactly (nearest sampling), the
-    zoom's scale, the gamma's and the inversion's curve."""
+    finds the map that undoes it from the data alone: the mirror and the shift exactly (nearest
+    sampling), the zoom's scale, the gamma's and the inversion's curve. M_S holds the source frame."""
     from ktrl.correspondence import search_start
     from ktrl.formats.frames.transforms import FrameTransform
     from ktrl.unit_range import to_unit
@@ -207,7 +208,8 @@ def test_search_undoes_a_known_change_of_synthetic_frames(kind, spec, kw):
     template_u8 = _pong_like_template()
     template = to_unit(torch.from_numpy(template_u8))
     target = to_unit(torch.from_numpy(FrameTransform(spec, **kw)(template_u8)))
-    batch = batch._replace(real_t=target.expand(4, -1, -1, -1), next_t=target.expand(4, -1, -1, -1))
+    batch = batch._replace(real_s=template.expand(4, -1, -1, -1), real_t=target.expand(4, -1, -1, -1),
+                           next_t=target.expand(4, -1, -1, -1))
 
     def fixed_model(x, a):
         return template.expand(x.shape[0], -1, -1, -1)
@@ -220,6 +222,9 @@ def test_search_undoes_a_known_change_of_synthetic_frames(kind, spec, kw):
         theta = g.theta.detach()
         assert theta[0, 0] == pytest.approx(1.2) and theta[1, 1] == pytest.approx(1.2)
         assert float((undone - template)[..., 12:72, 12:72].abs().mean()) < 0.02
+    elif "shift" in spec:  # what came in from outside is lost: the rest comes back exactly
+        inside = (slice(None), slice(None), slice(4, 80), slice(0, 78))
+        torch.testing.assert_close(undone[inside], template[inside], atol=1e-6, rtol=0)
     elif spec == "gamma":  # grey levels rounded by the target: back within a level or two
         assert float((undone - template).abs().max()) < 0.03
     else:

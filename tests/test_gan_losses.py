@@ -4,6 +4,7 @@ from ktrl.gan_losses import (
     cycle_loss,
     feature_loss,
     gan_loss,
+    mean_frame_distance,
     model_loss,
     motion_weights,
     q_loss,
@@ -149,3 +150,10 @@ def test_relative_model_loss_by_hand_is_l_m_over_the_change_of_the_newest_frame(
     # halving the picture halves L_M and the change alike: the ratio does not reward it
     torch.testing.assert_close(relative_model_loss(lambda x, y: 0.5 * f(2 * x, y), 0.5 * s, a, 0.5 * nxt),
                                relative_model_loss(f, s, a, nxt))
+
+
+def test_mean_frame_distance_by_hand_compares_the_mean_newest_frames():
+    real_s = torch.tensor([[[9.0, 9.0], [0.0, 2.0]], [[9.0, 9.0], [2.0, 2.0]]])  # newest mean [1, 2]
+    mapped = torch.tensor([[[5.0, 5.0], [1.0, 0.0]], [[5.0, 5.0], [1.0, 1.0]]])  # newest mean [1, 0.5]
+    torch.testing.assert_close(mean_frame_distance(mapped, real_s), torch.tensor(0.75))
+    assert float(mean_frame_distance(real_s.flip(0), real_s)) == 0.0  # the order of states is not seen

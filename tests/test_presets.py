@@ -4,7 +4,7 @@ import pytest
 import yaml
 from conftest import ROOT
 
-from ktrl.presets import apply, flags, preset_params
+from ktrl.presets import PRESETS, apply, flags, preset_params
 
 
 def test_preset_flags_are_dvc_set_flags_of_real_keys():
@@ -17,7 +17,7 @@ def test_preset_flags_are_dvc_set_flags_of_real_keys():
         apply(yaml.safe_load((ROOT / "params.yaml").read_text()), {"source.nope": 1})
 
 
-@pytest.mark.parametrize("name", ["cartpole", "exp1-fw", "exp1-fw-800", "exp2-rr-fw", "affine-rot90"])
+@pytest.mark.parametrize("name", sorted(PRESETS))
 def test_every_preset_is_a_valid_run_of_the_params(name):
     params = preset_params(name, ROOT / "params.yaml")
     assert flags(name) and all(f.startswith("-S ") for f in flags(name))

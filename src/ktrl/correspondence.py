@@ -29,6 +29,7 @@ from ktrl.gan_losses import (
     cycle_loss,
     feature_loss,
     gan_loss,
+    mean_frame_distance,
     model_loss,
     q_loss,
     quantize,
@@ -253,8 +254,11 @@ def search_start(models: Models, fmt: StateFormat, batch: Batch, q: PreciseQ, en
     searched layer is set in turn to the candidates of each stage of its search (the rotation:
     `candidates` evenly spaced angles at a random offset); the one where the weighted RL terms
     (everything but the GAN, whose discriminators are untrained here) are lowest is kept: for G_T,
-    L_M alone when lambda_m > 0 (the other terms are cycles), relative to the change of G_T's
-    output for a layer that can crop or flatten the picture (`relative_model_loss`). A generator of
+    L_M alone when lambda_m > 0 (the other terms are cycles); for a layer that can crop, zoom,
+    shift or flatten the picture, L_M relative to the change of G_T's output
+    (`relative_model_loss`) plus the distance of G_T's mean frame to M_S's
+    (`mean_frame_distance`: the relative L_M alone preferred a further zoom-in to the inverse
+    of a zoom). A generator of
     several searched layers first scores every combination of its layers' coarse candidates (for
     affine+intensity: 8 dihedral elements times rising or falling grey levels), then is searched
     twice over, each layer with the others at their best so far. With all RL weights 0 (the GAN
@@ -273,9 +277,12 @@ def search_start(models: Models, fmt: StateFormat, batch: Batch, q: PreciseQ, en
 
     def score(weights: dict[str, float], relative: bool) -> float:
         if set(weights) == {"m"}:  # L_M alone: G_T's two passes and F_S, nothing else
-            m = (relative_model_loss if relative else model_loss)(
-                env_model, models.g_t(batch.real_t), batch.action_t, models.g_t(batch.next_t))
-            return float(weights["m"] * m)
+            mapped = models.g_t(batch.real_t)
+            if not relative:
+                return float(weights["m"] * model_loss(env_model, mapped, batch.action_t,
+                                                       models.g_t(batch.next_t)))
+            m = relative_model_loss(env_model, mapped, batch.action_t, models.g_t(batch.next_t))
+            return float(weights["m"] * (m + mean_frame_distance(mapped, batch.real_s)))
         terms, _ = generator_terms(models, batch, q, env_model, loss, noise)
         return float(sum(w * terms[k] for k, w in weights.items()))
 

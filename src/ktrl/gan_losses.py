@@ -102,6 +102,14 @@ def relative_model_loss(env_model: Callable[[torch.Tensor, torch.Tensor], torch.
     return model_loss(env_model, mapped_t, action_t, mapped_next_t) / change.clamp_min(1e-8)
 
 
+def mean_frame_distance(mapped_t: torch.Tensor, real_s: torch.Tensor) -> torch.Tensor:
+    """|mean newest frame of G_T(s_t) - mean newest frame of M_S|, averaged over pixels: the first
+    moment of the two picture distributions that the GAN compares, with no network to train. A
+    map that crops, zooms or shifts the picture away from the source's layout moves the mean
+    frame's borders and score; L_M alone cannot see that (it is about what changes, not where)."""
+    return (mapped_t[:, -1].float().mean(0) - real_s[:, -1].float().mean(0)).abs().mean()
+
+
 def quantize(x: torch.Tensor, noise: float = 0.0, generator: torch.Generator | None = None) -> torch.Tensor:
     """x in [0, 1] -> Gaussian noise of std `noise` added, clamped, rounded to the 256 levels of a
     uint8 frame; the gradient passes straight through (d out / d x = 1).

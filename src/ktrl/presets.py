@@ -6,7 +6,8 @@
 through a seeded signed permutation of its state as the target, the linear generator.
 `exp1-fw-800` (Experiment 1, identical target) and `exp2-rr-fw` (the paper's ResNet arm of
 Experiment 2) are the frame-wise ResNet recipe of docs/correspondence.md; `exp1-fw` is the same
-recipe at 400 updates; `affine-rot90` the affine generator on rotated Pong
+recipe at 400 updates; `affine-rot90`, `affine-zoom`, `affine-shift`, `intensity-invert` and
+`affint-rot90-invert` the structured generators on Pong seen through those transforms
 (docs/structured.md).
 """
 
@@ -37,6 +38,9 @@ FRAMEWISE_RESNET: dict[str, Any] = {
     "correspondence.lr": 0.0005,
 }
 
+# The structured generators' runs (docs/structured.md): the searched start scored before any update.
+STRUCTURED: dict[str, Any] = {"correspondence.steps": 600, "correspondence.eval_at_start": True}
+
 PRESETS: dict[str, dict[str, Any]] = {
     "exp1-fw": {"lambda_cyc": 1.0, "lambda_q": 1.0, "lambda_m": 1.0, "target.transform": "identity",
                 "correspondence.generator": "resnet", "correspondence.steps": 400, **FRAMEWISE_RESNET},
@@ -46,8 +50,13 @@ PRESETS: dict[str, dict[str, Any]] = {
     "exp2-rr-fw": {"lambda_cyc": 1.0, "lambda_q": 0.0, "lambda_m": 1.0, "target.transform": "rot90",
                    "correspondence.generator": "resnet_rotation", "correspondence.steps": 400,
                    **FRAMEWISE_RESNET, "correspondence.search_batch": 32},
-    "affine-rot90": {"target.transform": "rot90", "correspondence.generator": "affine",
-                     "correspondence.steps": 600, "correspondence.eval_at_start": True},
+    "affine-rot90": {"target.transform": "rot90", **STRUCTURED, "correspondence.generator": "affine"},
+    "affine-zoom": {"target.transform": "zoom", **STRUCTURED, "correspondence.generator": "affine"},
+    "affine-shift": {"target.transform": "shift", **STRUCTURED, "correspondence.generator": "affine"},
+    "intensity-invert": {"target.transform": "invert", **STRUCTURED,
+                         "correspondence.generator": "intensity"},
+    "affint-rot90-invert": {"target.transform": "rot90+invert", **STRUCTURED,
+                            "correspondence.generator": "affine+intensity"},
     "cartpole": {
         # L_M weighs 100 to the GAN's 1: a 4-number state distribution has near-symmetries the
         # GAN cannot tell apart, and with lambda_m 10 one seed in four stuck in a wrong map.

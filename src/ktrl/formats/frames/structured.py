@@ -110,27 +110,30 @@ class AffineGenerator(SearchedLayer, nn.Module):
         return self.theta
 
     def search_stages(self, offset: float, count: int):
-        """The eight dihedral elements at each scale in AFFINE_SCALES (no shift), then shifts of the
-        best on a coarse whole-pixel grid, then a fine one about the best of those."""
+        """The eight dihedral elements at each scale in AFFINE_SCALES, unshifted; then, in the best
+        one's orientation, every scale with every shift of a coarse whole-pixel grid, scored
+        together (a shifted target's unshifted candidates rank a zoom-in first, so a scale fixed
+        before the shifts are tried misses the inverse); then a fine shift grid about the best."""
         h, w = self.size
 
+        def theta(linear: torch.Tensor, dx: float, dy: float) -> torch.Tensor:
+            return torch.cat([linear, torch.tensor([[2.0 * dx / w], [2.0 * dy / h]])], 1)
+
         def linear(current: torch.Tensor) -> list[torch.Tensor]:
-            return [torch.tensor([[s * m[0][0], s * m[0][1], 0.0], [s * m[1][0], s * m[1][1], 0.0]])
+            return [theta(s * torch.tensor(m, dtype=torch.float32), 0, 0)
                     for m in DIHEDRAL_XY for s in AFFINE_SCALES]
 
-        def shifts(grid: tuple[int, ...]) -> Callable[[torch.Tensor], list[torch.Tensor]]:
-            def stage(current: torch.Tensor) -> list[torch.Tensor]:
-                out = []
-                for dy in grid:
-                    for dx in grid:
-                        t = current.clone()
-                        t[0, 2] += 2.0 * dx / w
-                        t[1, 2] += 2.0 * dy / h
-                        out.append(t)
-                return out
-            return stage
+        def scaled_shifts(current: torch.Tensor) -> list[torch.Tensor]:
+            orientation = torch.sign(current[:, :2])  # the dihedral element of a scaled one
+            return [theta(s * orientation, dx, dy) for s in AFFINE_SCALES
+                    for dy in AFFINE_COARSE_SHIFT for dx in AFFINE_COARSE_SHIFT]
 
-        return [linear, shifts(AFFINE_COARSE_SHIFT), shifts(AFFINE_FINE_SHIFT)]
+        def fine_shifts(current: torch.Tensor) -> list[torch.Tensor]:
+            x0, y0 = float(current[0, 2]) * w / 2, float(current[1, 2]) * h / 2
+            return [theta(current[:, :2], x0 + dx, y0 + dy)
+                    for dy in AFFINE_FINE_SHIFT for dx in AFFINE_FINE_SHIFT]
+
+        return [linear, scaled_shifts, fine_shifts]
 
     def coarse_candidates(self) -> list[torch.Tensor]:
         """The eight dihedral elements, unscaled and unshifted."""
