@@ -12,3 +12,17 @@ def test_cuda_without_cuda_is_a_clear_error_and_auto_falls_back(capsys):
     assert resolve_device("auto") == torch.device("cpu")
     assert "device: auto -> cpu (no CUDA device found)" in capsys.readouterr().err
     assert resolve_device("cpu") == torch.device("cpu")
+
+
+def test_bf16_autocast_is_on_the_device_in_use():
+    import torch
+
+    from ktrl.runtime import bf16_autocast
+
+    assert bf16_autocast(torch.device("cpu"), True).device == "cpu"
+    assert bf16_autocast("cuda", False).device == "cuda"  # no CUDA needed to build a disabled one
+    x = torch.ones(2, 2)
+    with bf16_autocast(x.device, True):
+        assert (x @ x).dtype == torch.bfloat16
+    with bf16_autocast(x.device, False):
+        assert (x @ x).dtype == torch.float32

@@ -40,7 +40,7 @@ from ktrl.play import Transitions
 from ktrl.pqn import train_pqn
 from ktrl.presets import FRAMEWISE_RESNET, preset_params
 from ktrl.q_views import PreciseQ
-from ktrl.runtime import make_rngs, native_bf16
+from ktrl.runtime import bf16_autocast, make_rngs, native_bf16
 from ktrl.unit_range import to_unit
 
 
@@ -132,7 +132,7 @@ def update_milliseconds(params: Params, channels_last: bool, bf16: bool, seconds
     actions, returns = torch.randint(0, n_actions, (batch,)), torch.randn(batch)
 
     def step() -> int:
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+        with bf16_autocast(obs.device, bf16):
             q = net(obs)
         loss = 0.5 * (q.gather(1, actions[:, None]).squeeze(1) - returns).pow(2).mean()
         opt.zero_grad(set_to_none=True)

@@ -40,7 +40,7 @@ from ktrl.image_pool import ImagePool
 from ktrl.play import Transitions, play_games
 from ktrl.progress import LearningLog
 from ktrl.q_views import PreciseQ
-from ktrl.runtime import Rngs
+from ktrl.runtime import Rngs, bf16_autocast
 from ktrl.seeds import SELECTION
 from ktrl.training import PeriodicSave
 from ktrl.unit_range import to_unit
@@ -182,7 +182,7 @@ def update(models: Models, opts: tuple[torch.optim.Optimizer, ...], pools: tuple
     opt_g, opt_d = opts
     for d in models.discriminators():
         d.requires_grad_(False)
-    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+    with bf16_autocast(batch.real_s.device, cfg.bf16):
         terms, fakes = generator_terms(models, batch, q, env_model, loss, noise)
         total = weighted_sum({k: v.float() for k, v in terms.items()}, loss.weights)
     opt_g.zero_grad(set_to_none=True)
@@ -190,7 +190,7 @@ def update(models: Models, opts: tuple[torch.optim.Optimizer, ...], pools: tuple
     opt_g.step()
     for d in models.discriminators():
         d.requires_grad_(True)
-    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+    with bf16_autocast(batch.real_s.device, cfg.bf16):
         fake_s, fake_t = pools[0].query(fakes["fake_s"]), pools[1].query(fakes["fake_t"])
         std = loss.disc_noise
         loss_d = (discriminator_loss(models.d_s, batch.real_s, fake_s, loss.gan_mode, std, noise)

@@ -20,7 +20,7 @@ from ktrl.formats.registry import state_format
 from ktrl.losses import huber_loss, td_target
 from ktrl.progress import linear_schedule
 from ktrl.replay import ReplayMemory
-from ktrl.runtime import Rngs
+from ktrl.runtime import Rngs, bf16_autocast
 from ktrl.seeds import resumed
 from ktrl.training import NEVER, PeriodicSave, Stop, TrainResult, finish
 
@@ -98,7 +98,7 @@ def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
                     if rng.random() < eps:
                         action = int(rng.integers(0, n_actions))
                     else:
-                        with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+                        with torch.no_grad(), bf16_autocast(device, cfg.bf16):
                             action = int(net(torch.from_numpy(obs).to(device)).argmax(1)[0])
                 with log.phase("env"):
                     step = envs.step(np.array([action]))
@@ -114,11 +114,11 @@ def train_dqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
                 if filled >= p.learning_starts and step_no % p.train_every == 0:
                     with log.phase("learn"):
                         b = memory.sample(p.batch_size, rng)
-                        with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+                        with torch.no_grad(), bf16_autocast(device, cfg.bf16):
                             next_max = target(torch.from_numpy(b.next_obs).to(device)).max(1).values.float()
                         y = td_target(torch.from_numpy(b.reward).to(device), next_max,
                                       torch.from_numpy(b.terminated).to(device), p.gamma)
-                        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+                        with bf16_autocast(device, cfg.bf16):
                             q = net(torch.from_numpy(b.obs).to(device))
                         q_a = q.gather(1, torch.from_numpy(b.action).to(device)[:, None]).squeeze(1)
                         loss = huber_loss(q_a, y)

@@ -11,6 +11,7 @@ import torch
 
 from ktrl.envs import Envs, EpisodeTracker
 from ktrl.progress import Progress
+from ktrl.runtime import bf16_autocast
 
 Policy = Callable[[np.ndarray], np.ndarray]
 """(N,*state) observations (frames (N,4,84,84) uint8, vectors (N,d) float32) -> (N,) int64 actions."""
@@ -21,7 +22,7 @@ def greedy_policy(q_net: torch.nn.Module, device: torch.device, bf16: bool = Fal
     q_net.eval()
 
     def act(obs: np.ndarray) -> np.ndarray:
-        with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+        with torch.no_grad(), bf16_autocast(device, bf16):
             q = q_net(torch.from_numpy(obs).to(device))
         return q.argmax(1).cpu().numpy()
 

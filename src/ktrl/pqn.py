@@ -24,13 +24,9 @@ from ktrl.envs import EnvGroups, Envs, EpisodeTracker
 from ktrl.formats.registry import state_format
 from ktrl.losses import q_lambda_returns
 from ktrl.progress import linear_schedule
-from ktrl.runtime import Rngs
+from ktrl.runtime import Rngs, bf16_autocast
 from ktrl.seeds import resumed
 from ktrl.training import NEVER, PeriodicSave, Stop, TrainResult, finish
-
-
-def _autocast(enabled: bool) -> torch.autocast:
-    return torch.autocast("cpu", dtype=torch.bfloat16, enabled=enabled)
 
 
 def _layout(x: torch.Tensor, channels_last: bool) -> torch.Tensor:
@@ -40,7 +36,7 @@ def _layout(x: torch.Tensor, channels_last: bool) -> torch.Tensor:
 
 def _q(net: nn.Module, obs: np.ndarray, device: torch.device, cfg: SourceConfig) -> torch.Tensor:
     """Q-values of a batch of states, without gradient, as float32 on the CPU."""
-    with torch.no_grad(), _autocast(cfg.bf16):
+    with torch.no_grad(), bf16_autocast(device, cfg.bf16):
         return net(_layout(torch.from_numpy(obs).to(device), cfg.pqn.channels_last)).float().cpu()
 
 
@@ -108,7 +104,7 @@ def _learn(net: nn.Module, opt: torch.optim.Optimizer, ro: Rollout, last_obs: np
         for i in range(0, batch, minibatch):
             idx = perm[i:i + minibatch]
             # index_select, not flat_obs[idx]: the same rows without advanced indexing's slow copy
-            with _autocast(cfg.bf16):
+            with bf16_autocast(device, cfg.bf16):
                 q = net(_layout(flat_obs.index_select(0, idx).to(device), p.channels_last))
             q_a = q.gather(1, flat_act.index_select(0, idx).to(device)[:, None]).squeeze(1)
             loss = 0.5 * (q_a - flat_ret.index_select(0, idx).to(device)).pow(2).mean()

@@ -48,6 +48,12 @@ def resolve_device(name: str) -> torch.device:
     return torch.device("cpu")
 
 
+def bf16_autocast(device: torch.device | str, enabled: bool) -> torch.autocast:
+    """bf16 autocast on `device`'s kind (CUDA or CPU), the one context every learner and player
+    uses; a no-op when not `enabled`."""
+    return torch.autocast(torch.device(device).type, dtype=torch.bfloat16, enabled=enabled)
+
+
 def native_bf16() -> str | None:
     """The CPU flags that compute bf16 natively (amx_bf16, avx512_bf16), or None where torch emulates
     bf16 (measured on such a CPU: a half-width Q-network trains 1.6x and plays 2.8x slower under bf16

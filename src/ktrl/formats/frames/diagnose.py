@@ -47,7 +47,7 @@ from ktrl.memory import read_memory
 from ktrl.params import load_params
 from ktrl.play import Transitions
 from ktrl.q_views import PreciseQ
-from ktrl.runtime import seed_everything
+from ktrl.runtime import bf16_autocast, seed_everything
 from ktrl.unit_range import to_unit
 
 
@@ -67,7 +67,7 @@ def term_gradients(params: Params, q_net: nn.Module, env_model: nn.Module, mem_s
     for _ in range(batches):
         batch = sample_batch(mem_s, mem_t, cfg.batch_size, rng, device)
         for name, net in (("", q), ("_bf16_head", PreciseQ(q_net, fp32_head=False))):
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+            with bf16_autocast(device, cfg.bf16):
                 terms, _ = generator_terms(models, batch, net, env_model, loss)
             keys = list(terms) if name == "" else ["q"]
             for k in keys:
@@ -100,13 +100,13 @@ def discriminator_separation(make_d: Callable[[], nn.Module], real: torch.Tensor
     half_r, half_f = len(real) // 2, len(fake) // 2
     for _ in range(steps):
         i, j = rng.integers(0, half_r, batch_size), rng.integers(0, half_f, batch_size)
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+        with bf16_autocast(real.device, bf16):
             loss = discriminator_loss(d, real[i], fake[j], "lsgan").float()
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
     d.eval()
-    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+    with torch.no_grad(), bf16_autocast(real.device, bf16):
         out_r = torch.cat([d(real[k:k + 64]).float() for k in range(half_r, len(real), 64)])
         out_f = torch.cat([d(fake[k:k + 64]).float() for k in range(half_f, len(fake), 64)])
     loss = 0.5 * (float((out_r - 1).square().mean()) + float(out_f.square().mean()))
@@ -117,7 +117,7 @@ def discriminator_separation(make_d: Callable[[], nn.Module], real: torch.Tensor
 
 def output_dtype(g: nn.Module, x: torch.Tensor, bf16: bool) -> torch.dtype:
     """The dtype a generator's output has under the learner's autocast."""
-    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+    with torch.no_grad(), bf16_autocast(x.device, bf16):
         return g(x[:2]).dtype
 
 

@@ -28,6 +28,7 @@ from ktrl.config import EnvModelConfig
 from ktrl.env_model_fit import batches, env_model_metrics, fit_epochs
 from ktrl.formats.frames.generators import ResnetGenerator, init_weights
 from ktrl.play import Transitions
+from ktrl.runtime import bf16_autocast
 from ktrl.unit_range import to_unit
 
 FORMAT = "ktrl.env_model/1"
@@ -117,7 +118,7 @@ def train_env_model(data: Transitions, split: tuple[np.ndarray, np.ndarray], n_a
         obs = torch.from_numpy(data.obs[b]).to(device)
         act = torch.from_numpy(data.action[b]).to(device)
         true = to_unit(torch.from_numpy(data.next_obs[b][:, -1:]).to(device))
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+        with bf16_autocast(device, cfg.bf16):
             pred = model.new_frame(obs, act)
         return change_weighted_mse(pred.float(), true, to_unit(obs[:, -1:]), cfg.change_weight)
 

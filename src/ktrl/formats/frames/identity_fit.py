@@ -29,7 +29,7 @@ from ktrl.gan_losses import motion_weights
 from ktrl.memory import read_memory
 from ktrl.params import load_params
 from ktrl.play import Transitions
-from ktrl.runtime import seed_everything
+from ktrl.runtime import bf16_autocast, seed_everything
 from ktrl.seeds import SELECTION
 from ktrl.unit_range import to_unit
 
@@ -58,7 +58,7 @@ def identity_fit(params: Params, q_net: torch.nn.Module, mem: Transitions, rng: 
     points, start = [], time.perf_counter()
     for step in range(1, updates + 1):
         x = to_unit(torch.from_numpy(mem.obs[rng.integers(0, len(mem.action), cfg.batch_size)]))
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+        with bf16_autocast(x.device, cfg.bf16):
             y = g(x).float()
         loss = (motion_weights(x, cfg.cycle_change_weight) * (y - x).abs()).mean()
         opt.zero_grad(set_to_none=True)
