@@ -106,7 +106,7 @@ class SourceConfig:
     init: Literal["torch", "he"] = field(
         "frames: first weights of the Q-network: torch (the layers' defaults) or he (He-normal, zero "
         "biases, as the reference PQN)")
-    bf16: bool = field("bfloat16 autocast for the network on the CPU (AMX)")
+    bf16: bool = field("bfloat16 autocast for the network on the device in use (CUDA, or a CPU with AMX)")
     eval_games: int = field("greedy games played to measure the final agent", ge=20)
     eval_epsilon: float = field("epsilon of the evaluation games", ge=0.0, le=0.01)
     eval_envs: int = field("environments that play the evaluation games in parallel", ge=1)
@@ -164,7 +164,7 @@ class EnvModelConfig:
                         ge=1)
     change_weight: float = field("extra loss weight of pixels that change between frames", ge=0.0)
     dead_zone: float = field("in use, predicted pixel changes smaller than this are zero", ge=0.0, lt=1.0)
-    bf16: bool = field("bfloat16 autocast on the CPU")
+    bf16: bool = field("bfloat16 autocast on the device in use (CUDA or CPU)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -223,7 +223,7 @@ class CorrespondenceConfig:
                                  "Q_S's own score (only when that score is above 0); 0: learn for "
                                  "all the steps", ge=0.0, le=1.0)
     log_every: int = field("updates between loss-curve points", ge=1)
-    bf16: bool = field("bfloat16 autocast on the CPU")
+    bf16: bool = field("bfloat16 autocast on the device in use (CUDA or CPU)")
     seed_offset: int = field("added to the top-level seed for this stage alone: a seed sweep of the "
                              "correspondence that keeps Q_S, the memories and F_S (at most 1,000,000, "
                              "so that the selection games stay in their range, ktrl.seeds)",
