@@ -72,6 +72,8 @@ stages:
       - src/ktrl/formats/vectors/envs.py
       - src/ktrl/formats/vectors/format.py
       - src/ktrl/formats/vectors/networks.py
+      - src/ktrl/games.py
+      - src/ktrl/imports.py
       - src/ktrl/losses.py
       - src/ktrl/modelio.py
       - src/ktrl/play.py
@@ -113,6 +115,8 @@ stages:
       - src/ktrl/formats/vectors/envs.py
       - src/ktrl/formats/vectors/format.py
       - src/ktrl/formats/vectors/networks.py
+      - src/ktrl/games.py
+      - src/ktrl/imports.py
       - src/ktrl/memory.py
       - src/ktrl/modelio.py
       - src/ktrl/play.py
@@ -144,14 +148,18 @@ stages:
       - src/ktrl/formats/frames/envs.py
       - src/ktrl/formats/frames/format.py
       - src/ktrl/formats/frames/transforms.py
+      - src/ktrl/formats/frames/variants.py
       - src/ktrl/formats/registry.py
       - src/ktrl/formats/vectors/envs.py
       - src/ktrl/formats/vectors/format.py
+      - src/ktrl/games.py
+      - src/ktrl/imports.py
       - src/ktrl/memory.py
       - src/ktrl/play.py
       - src/ktrl/progress.py
       - src/ktrl/runtime.py
       - src/ktrl/seeds.py
+      - targets
     params:
       - seed
       - env
@@ -186,7 +194,9 @@ stages:
       - src/ktrl/formats/vectors/env_model.py
       - src/ktrl/formats/vectors/format.py
       - src/ktrl/formats/vectors/networks.py
+      - src/ktrl/games.py
       - src/ktrl/images.py
+      - src/ktrl/imports.py
       - src/ktrl/memory.py
       - src/ktrl/modelio.py
       - src/ktrl/progress.py
@@ -232,15 +242,18 @@ stages:
       - src/ktrl/formats/frames/networks.py
       - src/ktrl/formats/frames/structured.py
       - src/ktrl/formats/frames/transforms.py
+      - src/ktrl/formats/frames/variants.py
       - src/ktrl/formats/registry.py
       - src/ktrl/formats/vectors/env_model.py
       - src/ktrl/formats/vectors/envs.py
       - src/ktrl/formats/vectors/figures.py
       - src/ktrl/formats/vectors/format.py
       - src/ktrl/formats/vectors/networks.py
+      - src/ktrl/games.py
       - src/ktrl/gan_losses.py
       - src/ktrl/image_pool.py
       - src/ktrl/images.py
+      - src/ktrl/imports.py
       - src/ktrl/memory.py
       - src/ktrl/modelio.py
       - src/ktrl/play.py
@@ -254,6 +267,7 @@ stages:
       - models/env_model.pt
       - data/memories/source.zarr
       - data/memories/target.zarr
+      - targets
     params:
       - seed
       - device
@@ -292,10 +306,13 @@ stages:
       - src/ktrl/formats/frames/networks.py
       - src/ktrl/formats/frames/structured.py
       - src/ktrl/formats/frames/transforms.py
+      - src/ktrl/formats/frames/variants.py
       - src/ktrl/formats/registry.py
       - src/ktrl/formats/vectors/envs.py
       - src/ktrl/formats/vectors/format.py
       - src/ktrl/formats/vectors/networks.py
+      - src/ktrl/games.py
+      - src/ktrl/imports.py
       - src/ktrl/modelio.py
       - src/ktrl/play.py
       - src/ktrl/progress.py
@@ -304,6 +321,7 @@ stages:
       - src/ktrl/unit_range.py
       - models/q_source.pt
       - models/g_target.pt
+      - targets
     params:
       - seed
       - device
@@ -334,10 +352,13 @@ stages:
       - src/ktrl/formats/frames/networks.py
       - src/ktrl/formats/frames/structured.py
       - src/ktrl/formats/frames/transforms.py
+      - src/ktrl/formats/frames/variants.py
       - src/ktrl/formats/registry.py
       - src/ktrl/formats/vectors/envs.py
       - src/ktrl/formats/vectors/format.py
       - src/ktrl/formats/vectors/networks.py
+      - src/ktrl/games.py
+      - src/ktrl/imports.py
       - src/ktrl/losses.py
       - src/ktrl/modelio.py
       - src/ktrl/pqn.py
@@ -349,6 +370,7 @@ stages:
       - src/ktrl/unit_range.py
       - models/q_source.pt
       - models/g_target.pt
+      - targets
     params:
       - seed
       - device
@@ -358,6 +380,8 @@ stages:
       - finetune.total_steps
       - finetune.curve_every
       - finetune.checkpoint_seconds
+      - finetune.threshold
+      - finetune.stop_after_games
       - finetune.eps_start
       - finetune.lr_scale
     outs:
@@ -388,6 +412,8 @@ stages:
       - src/ktrl/formats/vectors/envs.py
       - src/ktrl/formats/vectors/format.py
       - src/ktrl/formats/vectors/networks.py
+      - src/ktrl/games.py
+      - src/ktrl/imports.py
       - src/ktrl/losses.py
       - src/ktrl/modelio.py
       - src/ktrl/pqn.py
@@ -407,6 +433,8 @@ stages:
       - finetune.total_steps
       - finetune.curve_every
       - finetune.checkpoint_seconds
+      - finetune.threshold
+      - finetune.stop_after_games
       - finetune.eps_start
       - finetune.lr_scale
     outs:
@@ -436,6 +464,8 @@ stages:
       - src/ktrl/formats/vectors/envs.py
       - src/ktrl/formats/vectors/format.py
       - src/ktrl/formats/vectors/networks.py
+      - src/ktrl/games.py
+      - src/ktrl/imports.py
       - src/ktrl/losses.py
       - src/ktrl/modelio.py
       - src/ktrl/pqn.py
@@ -454,6 +484,8 @@ stages:
       - finetune.total_steps
       - finetune.curve_every
       - finetune.checkpoint_seconds
+      - finetune.threshold
+      - finetune.stop_after_games
     outs:
       - models/q_finetune_scratch.pt
       - metrics/plots/finetune_scratch.csv
@@ -476,6 +508,8 @@ stages:
       - src/ktrl/formats/frames/transforms.py
       - src/ktrl/formats/registry.py
       - src/ktrl/formats/vectors/format.py
+      - src/ktrl/games.py
+      - src/ktrl/imports.py
       - metrics/plots/finetune_transfer.csv
       - metrics/plots/finetune_naive.csv
       - metrics/plots/finetune_scratch.csv
@@ -502,9 +536,12 @@ stages:
       - src/ktrl/formats/frames/networks.py
       - src/ktrl/formats/frames/structured.py
       - src/ktrl/formats/frames/transforms.py
+      - src/ktrl/formats/frames/variants.py
       - src/ktrl/formats/registry.py
       - src/ktrl/formats/vectors/format.py
+      - src/ktrl/games.py
       - src/ktrl/images.py
+      - src/ktrl/imports.py
       - src/ktrl/modelio.py
       - src/ktrl/movie.py
       - src/ktrl/report.py
@@ -522,6 +559,7 @@ stages:
       - metrics/plots/finetune_transfer.csv
       - metrics/plots/finetune_naive.csv
       - metrics/plots/finetune_scratch.csv
+      - targets
     params:
       - seed
       - env

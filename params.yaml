@@ -28,8 +28,9 @@ source:
   eval_epsilon: 0.01
   eval_envs: 10
   stop_every: 50000     # stop early once stop_games greedy games average stop_score, evaluated at most
-  stop_score: 18.0      #   every N agent steps while the last 20 learning games average stop_gate;
-  stop_gate: 18.0       #   0: learn for total_steps (docs/source-agent.md, "Stopping early")
+  stop_score: null      #   every N agent steps while the last 20 learning games average stop_gate;
+  stop_gate: null       #   0: learn for total_steps (docs/source-agent.md, "Stopping early");
+                        #   null: env.game's own (src/ktrl/games.py: pong 18 and 18, breakout none)
   stop_games: 10
   curve_every: 20000
   checkpoint_seconds: 60
@@ -69,12 +70,16 @@ memory:
 
 target:
   transform: rot90      # frames: identity | rot90 | rot180 | rot270 | hflip | vflip | transpose
-                        #   | antitranspose | zoom | shift | invert | gamma, or a+b (rot90+invert)
+                        #   | antitranspose | zoom | shift | invert | gamma | constant_rectangle
+                        #   | moving_square | green_lines, or a+b (rot90+invert)
                         # vector states: identity | orthogonal | signed_permutation | affine
+                        # either: package.module:function, defined outside ktrl (docs/targets.md)
   map_seed: 0           # draws the map of a vector-state transform
   zoom: 1.2             # transform zoom: the centre 1/1.2 of each side, enlarged back to 84x84
   shift: [6, -4]        # transform shift: 6 pixels right, 4 up
   gamma: 2.0            # transform gamma: grey level 255 (x / 255) ** 2
+  env: null             # the target's environment: null for env.game itself; another ALE game with
+                        #   the source's actions, or any gymnasium id for vector states (docs/targets.md)
 
 env_model:
   filters: 8
@@ -139,7 +144,8 @@ finetune:
   total_steps: 1200000  # per arm: transfer, naive, scratch
   eps_start: 0.01       # transfer and naive start from a policy; scratch explores from 1.0
   lr_scale: 1.0         # transfer and naive: the source's learning rate times this
-  threshold: -5.0       # mean score of the last 20 games: 16 points or more against the 21 of the opponent
+  threshold: null       # mean score of the last 20 games that counts as learned; null: env.game's own
+                        #   (src/ktrl/games.py: pong -5, 16 points or more against the opponent's 21)
   stop_after_games: 20  # an arm stops once that mean has held the threshold for 20 games in a row;
                         #   0: every arm plays its whole budget (docs/finetuning.md)
   curve_every: 10000

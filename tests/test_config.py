@@ -88,6 +88,9 @@ def test_game_spellings_name_one_game(tmp_path, spelling, game):
     if game == "CartPole-v1":
         data = {**data, "target": {**data["target"], "transform": "orthogonal"},
                 "correspondence": {**data["correspondence"], "generator": "linear"}}
+    if game == "space_invaders":  # a game without scores of its own (ktrl.games) needs numbers
+        data = {**data, "source": {**data["source"], "stop_score": 1000.0, "stop_gate": 800.0},
+                "finetune": {**data["finetune"], "threshold": 500.0}}
     path = tmp_path / "params.yaml"
     path.write_text(yaml.safe_dump(data))
     assert load_params(path).env.game == game
@@ -149,8 +152,11 @@ LEAVES = list(_leaves())
 def _valid(tp, meta, value) -> bool:
     """The spec, independently of the parser: type, choices, finiteness and bounds."""
     import math
+    import types
     import typing
 
+    if typing.get_origin(tp) is types.UnionType:  # X | None
+        return value is None or _valid(next(k for k in typing.get_args(tp) if k is not type(None)), meta, value)
     if typing.get_origin(tp) is typing.Literal:
         return value in typing.get_args(tp) and type(value) is type(typing.get_args(tp)[0])
     if typing.get_origin(tp) is tuple:

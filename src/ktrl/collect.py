@@ -46,5 +46,6 @@ def collect_memory(params: Params, role: Role, rng: np.random.Generator, device:
         progress.close()
         attrs = {"role": role, "env": asdict(params.env), "transform": transform, "policy": name,
                  "epsilon": epsilon, "seed": params.seed, "env_seed": env_seed, "n_actions": envs.n_actions,
+                 **({"target_env": target.env} if target is not None and target.env else {}),
                  **fmt.memory_attrs(envs)}
     return data, attrs, scores

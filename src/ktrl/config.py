@@ -113,9 +113,11 @@ class SourceConfig:
     stop_every: int = field("0: learn for total_steps; N > 0: while the last 20 learning games average "
                             "stop_gate or more, play stop_games greedy games at most every N agent "
                             "steps, and stop once they average stop_score", ge=0)
-    stop_score: float = field("the score that stops learning early (with stop_every > 0)")
-    stop_gate: float = field("the mean of the last 20 learning games from which evaluations that may "
-                             "stop learning are played (with stop_every > 0)")
+    stop_score: float | None = field("the score that stops learning early (with stop_every > 0); null: "
+                                     "env.game's own (ktrl.games; none for a game without one)")
+    stop_gate: float | None = field("the mean of the last 20 learning games from which evaluations "
+                                    "that may stop learning are played (with stop_every > 0); null: "
+                                    "env.game's own")
     stop_games: int = field("greedy games of each evaluation that may stop learning early", ge=1)
     curve_every: int = field("agent steps between learning-curve points", ge=1)
     checkpoint_seconds: float = field("wall seconds between checkpoints", gt=0.0)
@@ -140,13 +142,19 @@ class TargetConfig:
 
     transform: str = field(
         "frames: identity, rot90, rot180, rot270, hflip, vflip, transpose, antitranspose, zoom, shift, "
-        "invert, gamma, or a composition applied left to right (rot90+invert); vector states: a seeded "
-        "map (identity, orthogonal, signed_permutation, affine)")
+        "invert, gamma, constant_rectangle, moving_square, green_lines, or a composition applied left "
+        "to right (rot90+invert); vector states: a seeded map (identity, orthogonal, "
+        "signed_permutation, affine); either: package.module:function, a pure map of one state "
+        "defined outside the project (docs/targets.md)")
     map_seed: int = field("seed that draws the map of a vector-state transform", ge=0)
     zoom: float = field("frames, transform zoom: the centre 1/zoom of each side enlarged to the frame",
                         ge=1.0, le=1.5)
     shift: tuple[int, int] = field("frames, transform shift: [dx, dy] pixels right and down", ge=-20, le=20)
     gamma: float = field("frames, transform gamma: grey level 255 (x / 255) ** gamma", ge=0.3, le=3.0)
+    env: str | None = field(
+        "the target task's environment, null for env.game itself: frames, another ALE game with the "
+        "source's actions (breakout, ALE/Breakout-v5); vector states, any registered gymnasium id "
+        "(module:Name-v0 imports module first) with the source's actions and state size", default=None)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -250,7 +258,8 @@ class FinetuneConfig:
                              "source's schedule)", ge=0.0, le=1.0)
     lr_scale: float = field("the pretrained arms learn at the source's learning rate times this "
                             "(scratch at the source's)", gt=0.0, le=1.0)
-    threshold: float = field("mean score of the last 20 games that counts as learned")
+    threshold: float | None = field("mean score of the last 20 games that counts as learned; null: "
+                                    "env.game's own (ktrl.games)")
     stop_after_games: int = field("0: every arm plays its whole budget; N > 0: an arm stops once the mean "
                                   "of its last 20 games has held the threshold for N games in a row", ge=0)
     curve_every: int = field("agent steps between learning-curve points", ge=1)
@@ -305,7 +314,10 @@ def _check_value(tp: Any, value: Any, where: str, meta: dict[str, Any]) -> Any:
         return tuple(_check_value(k, v, f"{where}: item {i}", meta)
                      for i, (k, v) in enumerate(zip(kinds, value, strict=True)))
     if origin in (typing.Union, types.UnionType):
-        raise TypeError(f"unsupported config type at {where}")
+        kinds = [k for k in typing.get_args(tp) if k is not type(None)]
+        if len(kinds) != 1 or len(typing.get_args(tp)) != 2:
+            raise TypeError(f"unsupported config type at {where}")
+        return None if value is None else _check_value(kinds[0], value, where, meta)  # X | None
     if tp is bool:
         if not isinstance(value, bool):
             raise ConfigError(f"{where}: must be true or false, got {value!r}")

@@ -1,5 +1,6 @@
 """params.yaml read and checked as a whole: its typed configs (`config`), env.game in its one
-spelling and every key checked against that game's state format (`formats.registry`)."""
+spelling, the scores it leaves to the game (`games`) and every key checked against that game's
+state format (`formats.registry`)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from pathlib import Path
 
 from ktrl.config import ConfigError, Params, parse, read_yaml
 from ktrl.formats.registry import canonical_game, check_params
+from ktrl.games import with_game_scores
 
 
 def load_params(path: str | Path = "params.yaml") -> Params:
@@ -18,4 +20,4 @@ def load_params(path: str | Path = "params.yaml") -> Params:
     where = f"{Path(path).name}: "
     params = parse(Params, data, where)
     env = dataclasses.replace(params.env, game=canonical_game(params.env.game, where))
-    return check_params(dataclasses.replace(params, env=env), where)
+    return check_params(with_game_scores(dataclasses.replace(params, env=env), where), where)

@@ -20,6 +20,7 @@ from typing import Any
 
 from ktrl.config import Params, lookup, parse, read_yaml
 from ktrl.formats.registry import check_params
+from ktrl.games import with_game_scores
 
 # The frame-wise ResNet recipe that makes the ResNet generators transfer (docs/correspondence.md):
 # one single-frame 84x84 ResNet per frame, M_S from random play like M_T, Q_S's feature term, a
@@ -127,7 +128,8 @@ def apply(params: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
 def preset_params(name: str, path: str | Path = "params.yaml") -> Params:
     """params.yaml with the preset applied, validated."""
     data = apply(read_yaml(path), PRESETS[name])
-    return check_params(parse(Params, data, f"{Path(path).name} + preset {name}: "))
+    where = f"{Path(path).name} + preset {name}: "
+    return check_params(with_game_scores(parse(Params, data, where), where), where)
 
 
 def flags(name: str) -> list[str]:

@@ -43,7 +43,7 @@ def train_source(params: Params, rngs: Rngs, device: torch.device, ckpt: Checkpo
     cfg = params.source
     train = train_pqn if cfg.algo == "pqn" else train_dqn
     stop = NEVER
-    if cfg.stop_every > 0:
+    if cfg.stop_every > 0 and cfg.stop_score is not None:
         stop = EvalStop(cfg.stop_every, cfg.stop_score, lambda net: evaluate_q(
             net, params, cfg.stop_games, cfg.eval_epsilon, cfg.eval_envs, SOURCE_STOP.seed(params.seed),
             device, bf16=cfg.bf16), gate=cfg.stop_gate)

@@ -113,7 +113,8 @@ class StateFormat(ABC):
 
     def target_expect(self, target: TargetConfig) -> dict[str, Any]:
         """Attributes the target memory must have for `target`."""
-        return {"state_format": self.name, "transform": target.transform}
+        return {"state_format": self.name, "transform": target.transform,
+                **({"target_env": target.env} if target.env else {})}
 
     @abstractmethod
     def encode(self, states: torch.Tensor) -> np.ndarray:

@@ -14,7 +14,7 @@ import functools
 import re
 
 import numpy as np
-from ale_py import roms
+from ale_py import ALEInterface, LoggerMode, roms
 from ale_py.vector_env import AtariVectorEnv
 
 from ktrl.config import EnvConfig
@@ -50,6 +50,29 @@ def check_game(game: str) -> str:
     return game
 
 
+@functools.cache
+def action_meanings(game: str) -> tuple[str, ...]:
+    """The names of `game`'s minimal action set, in the order of the environments' actions."""
+    ALEInterface.setLoggerMode(LoggerMode.Error)
+    ale = ALEInterface()
+    ale.loadROM(roms.get_rom_path(game))
+    return tuple(a.name for a in ale.getMinimalActionSet())
+
+
+def target_game(source: str, target_env: str) -> str:
+    """The ROM id of the target task's game: the source's where `target_env` is empty, else the
+    game it names, which must have the source's actions (a one-line error otherwise)."""
+    if not target_env:
+        return source
+    game = ale_name(target_env)
+    if game not in ale_games():
+        raise KtError(f"target.env: {target_env!r} names no ALE game shipped with ale_py")
+    if action_meanings(game) != action_meanings(source):
+        raise KtError(f"target.env: {target_env!r} acts with {', '.join(action_meanings(game))}, the "
+                      f"source {source!r} with {', '.join(action_meanings(source))}: they must be the same")
+    return game
+
+
 class AtariEnvs:
     """N copies of one ALE game seen through a target transform, with same-step autoreset."""
 
@@ -69,10 +92,12 @@ class AtariEnvs:
         )
         self.n_actions = int(self._env.single_action_space.n)
         self.obs_shape = (4, 84, 84)
+        self.steps = 0  # agent steps since the first reset, which game ends do not reset
 
     def reset(self) -> np.ndarray:
         obs, _ = self._env.reset(seed=self._seed)
-        return self.transform(obs)
+        self.steps = 0
+        return self.transform(obs, self.steps)
 
     def step(self, actions: np.ndarray) -> Step:
         self.send(actions)
@@ -84,10 +109,11 @@ class AtariEnvs:
 
     def recv(self) -> Step:
         obs, reward, term, trunc, info = self._env.recv()
+        self.steps += 1
         done = term | trunc
         final = info["final_obs"] if done.any() else obs
-        return Step(self.transform(obs), reward.astype(np.float32),
-                    term.astype(bool), trunc.astype(bool), self.transform(final))
+        return Step(self.transform(obs, self.steps), reward.astype(np.float32),
+                    term.astype(bool), trunc.astype(bool), self.transform(final, self.steps))
 
     def close(self) -> None:
         self._env.close()

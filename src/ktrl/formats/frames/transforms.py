@@ -17,6 +17,11 @@ Geometric (the dihedral group of the square, then two that lose the border):
 Appearance:
     invert         255 - x
     gamma          255 (x / 255) ** target.gamma, rounded to the nearest grey level
+Distractors (the visual variants of Breakout of Gamrian & Goldberg, `variants.py`):
+    constant_rectangle, moving_square, green_lines
+Defined outside the project:
+    package.module:function   a pure function from one uint8 frame stack (4, H, W) to one of the
+                              same shape and dtype (`ktrl.imports`: `targets.example:swap_paddles`)
 A composition is written `a+b` (for example `rot90+invert`) and applied left to right.
 """
 
@@ -24,14 +29,17 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from ktrl.errors import KtError
+from ktrl.formats.frames.variants import VARIANTS, draw_variant
+from ktrl.imports import is_import_path, load_function
 
 DIHEDRAL = ("identity", "rot90", "rot180", "rot270", "hflip", "vflip", "transpose", "antitranspose")
-TRANSFORMS = (*DIHEDRAL, "zoom", "shift", "invert", "gamma")  # the parts a transform is made of
+TRANSFORMS = (*DIHEDRAL, "zoom", "shift", "invert", "gamma", *VARIANTS)  # the named parts
 _INVERSE = {"identity": "identity", "rot90": "rot270", "rot180": "rot180", "rot270": "rot90",
             "hflip": "hflip", "vflip": "vflip", "transpose": "transpose",
             "antitranspose": "antitranspose", "invert": "invert"}
@@ -45,8 +53,9 @@ DIHEDRAL_MATRIX = {
 
 
 def unknown_part(spec: str) -> str | None:
-    """The first part of `spec` that is not a transform, or None."""
-    return next((p for p in (q.strip() for q in spec.split("+")) if p not in TRANSFORMS), None)
+    """The first part of `spec` that is neither a transform nor an import path, or None."""
+    return next((p for p in (q.strip() for q in spec.split("+"))
+                 if p not in TRANSFORMS and not is_import_path(p)), None)
 
 
 def split_transform(spec: str) -> tuple[str, ...]:
@@ -55,7 +64,7 @@ def split_transform(spec: str) -> tuple[str, ...]:
     bad = unknown_part(spec)
     if bad is not None:
         raise KtError(f"target.transform: unknown part {bad!r} in {spec!r} "
-                      f"(known: {', '.join(TRANSFORMS)}; compose with +)")
+                      f"(known: {', '.join(TRANSFORMS)}, or package.module:function; compose with +)")
     return tuple(p.strip() for p in spec.split("+"))
 
 
@@ -69,7 +78,9 @@ class FrameTransform:
     gamma: float = 1.0
 
     def __post_init__(self) -> None:
-        split_transform(self.spec)
+        for part in split_transform(self.spec):
+            if is_import_path(part):
+                load_function(part, "target.transform")
 
     @classmethod
     def of(cls, target: Any) -> FrameTransform:
@@ -94,11 +105,23 @@ class FrameTransform:
             out["gamma"] = self.gamma
         return out
 
-    def __call__(self, frames: np.ndarray) -> np.ndarray:
-        """(..., H, W) uint8 -> (..., H', W') uint8, contiguous; quarter turns swap H and W."""
+    @functools.cached_property
+    def functions(self) -> dict[str, Callable[[np.ndarray], np.ndarray]]:
+        """The parts named by import path, loaded."""
+        return {p: load_function(p, "target.transform") for p in self.parts if is_import_path(p)}
+
+    def __call__(self, frames: np.ndarray, step: int = 0) -> np.ndarray:
+        """(..., H, W) uint8 -> (..., H', W') uint8, contiguous; quarter turns swap H and W.
+        `step` is the agent step of the newest frame (the moving square moves with it); a
+        variant or a function defined outside takes stacks (..., 4, H, W)."""
         out = frames
         for part in self.parts:
-            out = _apply_part(out, part, self)
+            if part in VARIANTS:
+                out = draw_variant(out, part, step)
+            elif part in self.functions:
+                out = _apply_function(out, part, self.functions[part])
+            else:
+                out = _apply_part(out, part, self)
         return np.ascontiguousarray(out)
 
     def dihedral_matrix(self) -> np.ndarray | None:
@@ -106,7 +129,7 @@ class FrameTransform:
         is dihedral; None when it has a zoom or a shift."""
         m = np.eye(2, dtype=int)
         for part in self.parts:
-            if part in ("zoom", "shift"):
+            if part in ("zoom", "shift") or is_import_path(part):
                 return None
             if part in DIHEDRAL_MATRIX:
                 m = m @ np.array(DIHEDRAL_MATRIX[part])
@@ -119,6 +142,20 @@ class FrameTransform:
             if part in ("invert", "gamma"):
                 out = _apply_part(out, part, self)
         return out
+
+
+def _apply_function(x: np.ndarray, path: str, fn: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+    """`fn` applied to each stack of x (..., 4, H, W); a one-line error where it changes the
+    shape or the dtype of a stack."""
+    stacks = x.reshape(-1, *x.shape[-3:])
+    out = np.empty_like(stacks)
+    for i, stack in enumerate(stacks):
+        y = np.asarray(fn(stack.copy()))
+        if y.shape != stack.shape or y.dtype != stack.dtype:
+            raise KtError(f"target.transform: {path} maps a {stack.shape} {stack.dtype} stack to "
+                          f"{y.shape} {y.dtype}; it must keep the shape and the dtype")
+        out[i] = y
+    return out.reshape(x.shape)
 
 
 def _apply_part(x: np.ndarray, part: str, t: FrameTransform) -> np.ndarray:

@@ -9,11 +9,13 @@ through a fixed, seeded map o = A s + b:
     affine              A diagonal with scales log-uniform in [0.5, 2], b uniform in [-1, 1]
 
 The map is drawn from `target.map_seed` alone and recorded in the target memory's attributes.
-Actions keep their meaning, as for the frame transforms.
+Actions keep their meaning, as for the frame transforms. A map defined outside the project is
+named by import path (`package.module:function`, `FunctionMap`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import NamedTuple
 
 import gymnasium as gym
@@ -21,27 +23,53 @@ import numpy as np
 
 from ktrl.envs import Step
 from ktrl.errors import KtError
+from ktrl.imports import is_import_path, load_function, load_module
 
 TRANSFORMS = ("identity", "orthogonal", "signed_permutation", "affine")
 
 
-def check_classic_game(game: str) -> gym.envs.registration.EnvSpec:
-    """The gymnasium spec of a classic-control task with a vector state and discrete actions."""
+def check_classic_game(game: str, key: str = "env.game",
+                       classic: bool = True) -> gym.envs.registration.EnvSpec:
+    """The gymnasium spec of a task with a vector state and discrete actions: a classic-control
+    one, or with `classic` False any registered id (`module:Name-v0` imports `module` first, from
+    the working directory or the installed packages)."""
+    if ":" in game:
+        load_module(game.partition(":")[0], key)
+        game = game.partition(":")[2]
     try:
         spec = gym.spec(game)
     except gym.error.Error:
         known = [k for k, s in gym.registry.items() if "classic_control" in str(s.entry_point)]
-        raise KtError(f"env.game: unknown gymnasium task {game!r} (classic control: {', '.join(known)})") \
+        raise KtError(f"{key}: unknown gymnasium task {game!r} (classic control: {', '.join(known)})") \
             from None
-    if "classic_control" not in str(spec.entry_point):
-        raise KtError(f"env.game: {game!r} is not a classic-control task")
-    probe = gym.make(game)
+    if classic and "classic_control" not in str(spec.entry_point):
+        raise KtError(f"{key}: {game!r} is not a classic-control task")
+    probe = gym.make(spec.id)
     obs_space, act_space = probe.observation_space, probe.action_space
     probe.close()
     if not isinstance(act_space, gym.spaces.Discrete) or len(obs_space.shape) != 1:
-        raise KtError(f"env.game: {game!r} needs discrete actions and a vector state, "
+        raise KtError(f"{key}: {game!r} needs discrete actions and a vector state, "
                       f"it has {act_space} and {obs_space}")
     return spec
+
+
+def target_task(source: str, target_env: str) -> gym.envs.registration.EnvSpec:
+    """The gymnasium spec of the target task: the source's where `target_env` is empty, else the
+    task it names, which must have the source's actions and state size (a one-line error)."""
+    spec = check_classic_game(source)
+    if not target_env:
+        return spec
+    target = check_classic_game(target_env, "target.env", classic=False)
+    s, t = gym.make(spec.id), gym.make(target.id)
+    try:
+        if s.action_space != t.action_space or s.observation_space.shape != t.observation_space.shape:
+            raise KtError(f"target.env: {target_env!r} has {t.action_space} and states of shape "
+                          f"{t.observation_space.shape}, the source {source!r} {s.action_space} and "
+                          f"{s.observation_space.shape}: they must be the same")
+    finally:
+        s.close()
+        t.close()
+    return target
 
 
 class VectorMap(NamedTuple):
@@ -64,8 +92,32 @@ class VectorMap(NamedTuple):
         return cls(np.asarray(attrs["matrix"], np.float64), np.asarray(attrs["offset"], np.float64))
 
 
-def vector_map(name: str, dim: int, seed: int) -> VectorMap:
-    """The target map `name` of a `dim`-dimensional state, drawn from `seed` alone."""
+class FunctionMap(NamedTuple):
+    """o = function(s) for a state map defined outside the project (`package.module:function`,
+    a pure map of one (d,) float32 state to another); it has no inverse here."""
+
+    path: str
+    function: Callable[[np.ndarray], np.ndarray]
+
+    def apply(self, states: np.ndarray) -> np.ndarray:
+        out = np.empty(states.shape, np.float32)
+        for i, s in enumerate(states.astype(np.float32)):
+            o = np.asarray(self.function(s.copy()))
+            if o.shape != s.shape:
+                raise KtError(f"target.transform: {self.path} maps a state of shape {s.shape} to one of "
+                              f"shape {o.shape}; it must keep the shape")
+            out[i] = o
+        return out
+
+    def attrs(self) -> dict[str, str]:
+        return {"function": self.path}
+
+
+def vector_map(name: str, dim: int, seed: int) -> VectorMap | FunctionMap:
+    """The target map `name` of a `dim`-dimensional state, drawn from `seed` alone, or the
+    function an import path names."""
+    if is_import_path(name):
+        return FunctionMap(name, load_function(name, "target.transform"))
     if name not in TRANSFORMS:
         raise KtError(f"target.transform: {name!r} is not a vector-state transform "
                       f"(known: {', '.join(TRANSFORMS)})")
@@ -91,8 +143,8 @@ class ClassicEnvs:
     games of the same copy continue its random stream."""
 
     def __init__(self, game: str, num_envs: int, seed: int, transform: str = "identity",
-                 map_seed: int = 0):
-        spec = check_classic_game(game)
+                 map_seed: int = 0, target_env: str = ""):
+        spec = target_task(game, target_env)
         if num_envs < 1:
             raise KtError(f"num_envs: must be >= 1, got {num_envs}")
         self.num_envs = num_envs

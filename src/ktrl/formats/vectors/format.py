@@ -17,6 +17,7 @@ from ktrl.formats.vectors.envs import TRANSFORMS, ClassicEnvs, VectorMap
 from ktrl.formats.vectors.figures import composite_map, heatmap, mapping_sample
 from ktrl.formats.vectors.networks import GENERATORS, MLPDiscriminator, MLPQNetwork, build_generator
 from ktrl.images import frames_grid
+from ktrl.imports import is_import_path
 
 # Keys of params.yaml that act on frames only, and why a vector state refuses each.
 FRAME_ONLY = {
@@ -56,7 +57,7 @@ class Vectors(StateFormat):
     def open_envs(self, env_cfg, num_envs, seed, target=None):
         if target is None:
             return ClassicEnvs(env_cfg.game, num_envs, seed)
-        return ClassicEnvs(env_cfg.game, num_envs, seed, target.transform, target.map_seed)
+        return ClassicEnvs(env_cfg.game, num_envs, seed, target.transform, target.map_seed, target.env)
 
     def state_schema(self, attrs):
         dim = attrs.get("obs_dim")
@@ -112,11 +113,22 @@ class Vectors(StateFormat):
 
         return frames_grid([gray(real), gray(pred)])
 
+    def unknown_transform(self, spec):
+        """A seeded map in `transforms`, or one defined outside the project (an import path)."""
+        return None if spec in self.transforms or is_import_path(spec) else spec
+
     def mapping_picture(self, mem_t, attrs_t, device):
-        sample, target_map = mapping_sample(mem_t.obs), VectorMap.from_attrs(attrs_t["target_map"])
+        """G_T composed with the target map, fitted linearly; for a map with no matrix (defined
+        outside the project), G_T alone, fitted linearly in the target's coordinates."""
+        sample = mapping_sample(mem_t.obs)
+        known = "matrix" in attrs_t["target_map"]
+        target_map = VectorMap.from_attrs(attrs_t["target_map"]) if known else VectorMap(
+            np.eye(mem_t.obs.shape[1]), np.zeros(mem_t.obs.shape[1]))
         return lambda g_t: heatmap(composite_map(g_t, sample, target_map, device)[0])
 
     def mapping_metrics(self, g_t, mem_t, attrs_t, device):
+        if "matrix" not in attrs_t["target_map"]:
+            return {}  # nothing to compare G_T with
         m, c, rms = composite_map(g_t, mapping_sample(mem_t.obs), VectorMap.from_attrs(attrs_t["target_map"]),
                                   device)
         return {"composite_max_abs_error": round(float(np.abs(m - np.eye(len(m))).max()), 4),
