@@ -8,7 +8,8 @@ from pathlib import Path
 from ktrl.checkpoint import Checkpointer
 from ktrl.cli import run_stage, stage_parser
 from ktrl.config import section_dict
-from ktrl.correspondence import TERMS, LossSettings, TargetTask, learn_correspondence, stop_score
+from ktrl.correspondence import TargetTask, learn_correspondence, stop_score
+from ktrl.cyclegan import TERMS, LossSettings
 from ktrl.formats.registry import (
     check_model_fits,
     load_env_model,

@@ -156,7 +156,8 @@ def _valid(tp, meta, value) -> bool:
     import typing
 
     if typing.get_origin(tp) is types.UnionType:  # X | None
-        return value is None or _valid(next(k for k in typing.get_args(tp) if k is not type(None)), meta, value)
+        inner = next(k for k in typing.get_args(tp) if k is not type(None))
+        return value is None or _valid(inner, meta, value)
     if typing.get_origin(tp) is typing.Literal:
         return value in typing.get_args(tp) and type(value) is type(typing.get_args(tp)[0])
     if typing.get_origin(tp) is tuple:

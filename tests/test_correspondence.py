@@ -6,7 +6,7 @@ import torch
 from conftest import tiny_params
 
 from ktrl.config import Params, parse
-from ktrl.correspondence import LossSettings, make_models, make_optimizers, sample_batch, update
+from ktrl.cyclegan import LossSettings, make_models, make_optimizers, sample_batch, update
 from ktrl.formats.frames.env_model import EnvModel
 from ktrl.formats.frames.format import FRAMES
 from ktrl.formats.frames.generators import build_generator
@@ -59,7 +59,7 @@ def _grad_from(term: str, generator: str) -> float:
     """Gradient norm on G_T's parameters from one term alone (the others weighted 0)."""
     lambdas = {"cyc": 0.0, "q": 0.0, "m": 0.0}
     models, opts, pools, batch, q_net, f, weights, cfg = _setup(generator, lambdas)
-    from ktrl.correspondence import generator_terms
+    from ktrl.cyclegan import generator_terms
     from ktrl.gan_losses import weighted_sum
 
     w = {"gan": 0.0, "cyc": 0.0, "q": 0.0, "m": 0.0, "f": 0.0, term: 1.0}
@@ -74,7 +74,7 @@ def _grad_from(term: str, generator: str) -> float:
 def test_each_term_reaches_g_t_and_a_zero_weight_removes_it(term):
     assert _grad_from(term, "resnet") > 0.0
     models, opts, pools, batch, q_net, f, weights, cfg = _setup("resnet", {"cyc": 0.0, "q": 0.0, "m": 0.0})
-    from ktrl.correspondence import generator_terms
+    from ktrl.cyclegan import generator_terms
     from ktrl.gan_losses import weighted_sum
 
     terms, _ = generator_terms(models, batch, q_net, f, weights)
@@ -90,9 +90,9 @@ def test_angle_search_finds_the_inverse_of_an_unknown_quarter_turn(kind, lambdas
     """F predicts a fixed source-like image; the target sees it turned by rot90. Only the angle
     that undoes the turn makes L_M small, and the search finds it from the data alone (with a
     ResNet in front, scoring the rotation layer alone; the ResNet is back afterwards)."""
-    from ktrl.correspondence import search_start
     from ktrl.formats.frames.generators import rotation_of
     from ktrl.formats.frames.transforms import apply_transform
+    from ktrl.start_search import search_start
 
     models, opts, pools, batch, q_net, f, weights, cfg = _setup(kind, lambdas)
     resnet = getattr(models.g_t, "resnet", None)
@@ -123,7 +123,7 @@ def test_with_l_m_the_only_rl_term_g_s_is_not_scored(monkeypatch):
     """L_M does not see G_S: where it is the only RL term weighted (the default, lambda_m alone),
     every G_S candidate ties, so none is scored (the full terms are never computed) and G_S keeps
     the first candidate."""
-    import ktrl.correspondence as corr
+    import ktrl.start_search as corr
     from ktrl.formats.frames.generators import rotation_of
 
     models, opts, pools, batch, q_net, f, weights, cfg = _setup("rotation", {"cyc": 0.0, "q": 0.0, "m": 1.0})
@@ -200,8 +200,8 @@ def test_search_undoes_a_known_change_of_synthetic_frames(kind, spec, kw):
     """F predicts a fixed source-like frame; the target sees it through a transform. The search
     finds the map that undoes it from the data alone: the mirror and the shift exactly (nearest
     sampling), the zoom's scale, the gamma's and the inversion's curve. M_S holds the source frame."""
-    from ktrl.correspondence import search_start
     from ktrl.formats.frames.transforms import FrameTransform
+    from ktrl.start_search import search_start
     from ktrl.unit_range import to_unit
 
     models, opts, pools, batch, q_net, f, weights, cfg = _setup(kind, {"cyc": 0.0, "q": 0.0, "m": 1.0})

@@ -23,14 +23,8 @@ import torch
 
 from ktrl.checkpoint import Checkpointer
 from ktrl.config import Params
-from ktrl.correspondence import (
-    LossSettings,
-    make_models,
-    make_optimizers,
-    sample_batch,
-    transfer_policy,
-    update,
-)
+from ktrl.correspondence import transfer_policy
+from ktrl.cyclegan import LossSettings, make_models, make_optimizers, sample_batch, update
 from ktrl.dqn import train_dqn
 from ktrl.finetune import MappedEnvs
 from ktrl.formats.registry import state_format

@@ -8,7 +8,7 @@ through a seeded signed permutation of its state as the target, the linear gener
 Experiment 2) are the frame-wise ResNet recipe of docs/correspondence.md; `exp1-fw` is the same
 recipe at 400 updates; `affine-rot90`, `affine-zoom`, `affine-shift`, `intensity-invert` and
 `affint-rot90-invert` the structured generators on Pong seen through those transforms
-(docs/structured.md).
+(docs/structured.md); `breakout` Breakout as the source task (docs/targets.md).
 """
 
 from __future__ import annotations
@@ -58,6 +58,8 @@ PRESETS: dict[str, dict[str, Any]] = {
                          "correspondence.generator": "intensity"},
     "affint-rot90-invert": {"target.transform": "rot90+invert", **STRUCTURED,
                             "correspondence.generator": "affine+intensity"},
+    # Breakout as the source task: its scores from ktrl.games (no early stop; 30 is learned).
+    "breakout": {"env.game": "breakout"},
     "cartpole": {
         # L_M weighs 100 to the GAN's 1: a 4-number state distribution has near-symmetries the
         # GAN cannot tell apart, and with lambda_m 10 one seed in four stuck in a wrong map.

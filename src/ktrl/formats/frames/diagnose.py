@@ -30,14 +30,7 @@ from torch import nn
 
 from ktrl.cli import run_stage, stage_parser
 from ktrl.config import Params
-from ktrl.correspondence import (
-    LossSettings,
-    discriminator_loss,
-    generator_terms,
-    make_models,
-    sample_batch,
-    search_start,
-)
+from ktrl.cyclegan import LossSettings, discriminator_loss, generator_terms, make_models, sample_batch
 from ktrl.errors import KtError
 from ktrl.formats.frames.format import FRAMES
 from ktrl.formats.frames.generators import set_fp32_output
@@ -48,6 +41,7 @@ from ktrl.params import load_params
 from ktrl.play import Transitions
 from ktrl.q_views import PreciseQ
 from ktrl.runtime import bf16_autocast, seed_everything
+from ktrl.start_search import search_start
 from ktrl.unit_range import to_unit
 
 

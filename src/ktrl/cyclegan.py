@@ -1,0 +1,192 @@
+"""The RL-specific CycleGAN: its four networks, its batches and its loss terms, one update.
+
+G_T maps target states into the source task, G_S the other way; D_S tells real source states from
+G_T's outputs, D_T real target states from G_S's. Q_S and F_S are frozen (no parameter of theirs
+changes) but differentiable, so L_Q and L_M reach the generators through them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+import torch
+from torch import nn
+
+from ktrl.config import CorrespondenceConfig, Params
+from ktrl.formats.base import SearchedLayer, StateFormat
+from ktrl.gan_losses import (
+    GanMode,
+    QLossMode,
+    cycle_loss,
+    feature_loss,
+    gan_loss,
+    model_loss,
+    q_loss,
+    quantize,
+    weighted_sum,
+)
+from ktrl.image_pool import ImagePool
+from ktrl.play import Transitions
+from ktrl.q_views import PreciseQ
+from ktrl.runtime import bf16_autocast
+from ktrl.unit_range import to_unit
+
+TERMS = ("gan", "cyc", "q", "m", "f")
+
+
+@dataclass
+class Models:
+    g_s: nn.Module
+    g_t: nn.Module
+    d_s: nn.Module
+    d_t: nn.Module
+
+    def generators(self) -> list[nn.Module]:
+        return [self.g_s, self.g_t]
+
+    def discriminators(self) -> list[nn.Module]:
+        return [self.d_s, self.d_t]
+
+
+def make_models(cfg: CorrespondenceConfig, device: torch.device, fmt: StateFormat,
+                obs_shape: tuple[int, ...]) -> Models:
+    """G_S, G_T, D_S, D_T of the state format, built in that order (one RNG stream)."""
+    g_s, g_t = fmt.generator(cfg, obs_shape), fmt.generator(cfg, obs_shape)
+    d_s, d_t = fmt.discriminator(cfg, obs_shape), fmt.discriminator(cfg, obs_shape)
+    return Models(g_s.to(device), g_t.to(device), d_s.to(device), d_t.to(device))
+
+
+def make_optimizers(models: Models, cfg: CorrespondenceConfig) -> tuple[torch.optim.Optimizer, ...]:
+    """Adam for the generators (the searched layers' parameters with their own lr) and for the
+    discriminators."""
+    angles, weights = [], []
+    for g in models.generators():
+        searched = {id(m.searched) for m in g.modules() if isinstance(m, SearchedLayer)}
+        for p in g.parameters():
+            (angles if id(p) in searched else weights).append(p)
+    groups = [{"params": weights, "lr": cfg.lr, "base_lr": cfg.lr}] if weights else []
+    if angles:
+        groups.append({"params": angles, "lr": cfg.rotation_lr, "base_lr": cfg.rotation_lr})
+    opt_g = torch.optim.Adam(groups, betas=(cfg.beta1, cfg.beta2))
+    d_params = [p for d in models.discriminators() for p in d.parameters()]
+    opt_d = torch.optim.Adam([{"params": d_params, "lr": cfg.lr, "base_lr": cfg.lr}],
+                             betas=(cfg.beta1, cfg.beta2))
+    return opt_g, opt_d
+
+
+def lr_factor(step: int, steps: int, decay_fraction: float) -> float:
+    """Flat, then linear decay to 0 over the last `decay_fraction` of the steps."""
+    decay_start = steps * (1.0 - decay_fraction)
+    if step < decay_start or decay_fraction == 0.0:
+        return 1.0
+    return max(0.0, 1.0 - (step - decay_start) / max(1.0, steps - decay_start))
+
+
+class Batch(NamedTuple):
+    """One update's states, float32 in [0, 1] (vector states: their own units)."""
+
+    real_s: torch.Tensor  # (B,...) source states from M_S
+    real_t: torch.Tensor  # (B,...) target states s_t from M_T
+    next_t: torch.Tensor  # (B,...) their successors s_t+1
+    action_t: torch.Tensor  # (B,) int, the actions a_t taken between them
+
+
+def sample_batch(mem_s: Transitions, mem_t: Transitions, size: int, rng: np.random.Generator,
+                 device: torch.device) -> Batch:
+    i = rng.integers(0, len(mem_s.action), size)
+    j = rng.integers(0, len(mem_t.action), size)
+    return Batch(real_s=to_unit(torch.from_numpy(mem_s.obs[i]).to(device)),
+                 real_t=to_unit(torch.from_numpy(mem_t.obs[j]).to(device)),
+                 next_t=to_unit(torch.from_numpy(mem_t.next_obs[j]).to(device)),
+                 action_t=torch.from_numpy(mem_t.action[j]).to(device))
+
+
+@dataclass(frozen=True)
+class LossSettings:
+    """Everything the loss terms take besides the networks and the batch."""
+
+    weights: dict[str, float]  # gan (always 1), cyc, q, m (the paper's lambdas), f
+    gan_mode: GanMode = "lsgan"
+    cycle_change_weight: float = 0.0
+    q_loss: QLossMode = "value"
+    q_temperature: float = 1.0
+    cycle_quantize: bool = False
+    cycle_noise: float = 0.0
+    disc_noise: float = 0.0
+
+    @classmethod
+    def of(cls, params: Params) -> LossSettings:
+        c = params.correspondence
+        return cls({"gan": 1.0, "cyc": params.lambda_cyc, "q": params.lambda_q, "m": params.lambda_m,
+                    "f": c.feature_weight}, c.gan_mode, c.cycle_change_weight, c.q_loss, c.q_temperature,
+                   c.cycle_quantize, c.cycle_noise, c.disc_noise)
+
+
+def instance_noise(x: torch.Tensor, std: float, noise: torch.Generator | None) -> torch.Tensor:
+    """A discriminator's input with Gaussian noise of `std` added (real and fake alike)."""
+    if std == 0.0:
+        return x
+    return x.float() + std * torch.randn(x.shape, generator=noise, device=x.device)
+
+
+def generator_terms(models: Models, batch: Batch, q: PreciseQ, env_model: nn.Module,
+                    loss: LossSettings, noise: torch.Generator | None = None
+                    ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+    """The loss terms of the generators, and the states the discriminators need."""
+    real_s, real_t = batch.real_s, batch.real_t
+    fake_s = models.g_t(real_t)  # target states seen in the source task
+    fake_t = models.g_s(real_s)
+    if loss.cycle_quantize:
+        back_t, back_s = quantize(fake_t, loss.cycle_noise, noise), quantize(fake_s, loss.cycle_noise, noise)
+    else:
+        back_t, back_s = fake_t, fake_s
+    rec_s, rec_t = models.g_t(back_t), models.g_s(back_s)
+    std = loss.disc_noise
+    terms = {
+        "gan": (gan_loss(models.d_s(instance_noise(fake_s, std, noise)), True, loss.gan_mode)
+                + gan_loss(models.d_t(instance_noise(fake_t, std, noise)), True, loss.gan_mode)),
+        "cyc": cycle_loss(real_s, rec_s, real_t, rec_t, loss.cycle_change_weight),
+        "q": q_loss(q, real_s, rec_s, loss.q_loss, loss.q_temperature),
+        "m": model_loss(env_model, fake_s, batch.action_t, models.g_t(batch.next_t)),
+        # Q_S's features cost two more passes through its convolutions: only when weighed.
+        "f": feature_loss(q.features, real_s, rec_s) if loss.weights.get("f", 0.0) > 0.0 else torch.zeros(()),
+    }
+    return terms, {"fake_s": fake_s, "fake_t": fake_t}
+
+
+def discriminator_loss(d: nn.Module, real: torch.Tensor, fake: torch.Tensor, gan_mode: str,
+                       noise_std: float = 0.0, noise: torch.Generator | None = None) -> torch.Tensor:
+    """0.5 (L(D(real), real) + L(D(fake), fake)), fakes detached from their generator."""
+    return 0.5 * (gan_loss(d(instance_noise(real, noise_std, noise)), True, gan_mode)
+                  + gan_loss(d(instance_noise(fake.detach(), noise_std, noise)), False, gan_mode))
+
+
+def update(models: Models, opts: tuple[torch.optim.Optimizer, ...], pools: tuple[ImagePool, ImagePool],
+           batch: Batch, q: PreciseQ, env_model: nn.Module, loss: LossSettings,
+           cfg: CorrespondenceConfig, noise: torch.Generator | None = None) -> dict[str, float]:
+    """One generator step then one discriminator step; returns each term as a float."""
+    opt_g, opt_d = opts
+    for d in models.discriminators():
+        d.requires_grad_(False)
+    with bf16_autocast(batch.real_s.device, cfg.bf16):
+        terms, fakes = generator_terms(models, batch, q, env_model, loss, noise)
+        total = weighted_sum({k: v.float() for k, v in terms.items()}, loss.weights)
+    opt_g.zero_grad(set_to_none=True)
+    total.backward()
+    opt_g.step()
+    for d in models.discriminators():
+        d.requires_grad_(True)
+    with bf16_autocast(batch.real_s.device, cfg.bf16):
+        fake_s, fake_t = pools[0].query(fakes["fake_s"]), pools[1].query(fakes["fake_t"])
+        std = loss.disc_noise
+        loss_d = (discriminator_loss(models.d_s, batch.real_s, fake_s, loss.gan_mode, std, noise)
+                  + discriminator_loss(models.d_t, batch.real_t, fake_t, loss.gan_mode, std, noise)).float()
+    opt_d.zero_grad(set_to_none=True)
+    loss_d.backward()
+    opt_d.step()
+    out = {k: float(v.detach()) for k, v in terms.items()}
+    out["total"] = float(total.detach())
+    out["d"] = float(loss_d.detach())
+    return out
