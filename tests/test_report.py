@@ -5,7 +5,7 @@ import os
 
 from PIL import Image
 
-from ktrl import report
+from ktrl import report, report_collect, report_tables
 
 
 def _write(path, text):
@@ -128,9 +128,9 @@ def test_fine_tuning_metrics_count_only_when_made_from_the_commits_own_g_t(tmp_p
     own = _commit_lock(tmp_path, lock("aaa", "aaa"))
     stale = _commit_lock(tmp_path, lock("bbb", "aaa"))  # G_T learned again, fine-tuning not rerun
     no_finetune = _commit_lock(tmp_path, "schema: '2.0'\nstages: {}\n")
-    assert report.finetune_is_its_own(tmp_path, own)
-    assert not report.finetune_is_its_own(tmp_path, stale)
-    assert not report.finetune_is_its_own(tmp_path, no_finetune)
+    assert report_collect.finetune_is_its_own(tmp_path, own)
+    assert not report_collect.finetune_is_its_own(tmp_path, stale)
+    assert not report_collect.finetune_is_its_own(tmp_path, no_finetune)
 
 
 def test_an_experiment_that_learnt_its_own_q_s_is_told_apart_from_one_that_used_its_baselines(tmp_path):
@@ -149,12 +149,12 @@ def test_an_experiment_that_learnt_its_own_q_s_is_told_apart_from_one_that_used_
     whole = _commit_lock(tmp_path, lock("ccc", "ccc"))  # every stage reran on the new Q_S
     subprocess.run(["git", "-C", str(tmp_path), "checkout", "-q", base], check=True)
     downstream = _commit_lock(tmp_path, lock("aaa", "aaa") + "  evaluate: {}\n")  # the baseline Q_S again
-    assert report.source_ran(tmp_path, source_alone) and report.source_ran(tmp_path, whole)
-    assert not report.source_ran(tmp_path, downstream)
-    corr = ("train_source", report.Q_SOURCE, "learn_correspondence")
-    assert not report.made_from_its_own(tmp_path, source_alone, *corr)
-    assert report.made_from_its_own(tmp_path, whole, *corr)
-    assert report.made_from_its_own(tmp_path, downstream, *corr)
+    assert report_collect.source_ran(tmp_path, source_alone) and report_collect.source_ran(tmp_path, whole)
+    assert not report_collect.source_ran(tmp_path, downstream)
+    corr = ("train_source", report_collect.Q_SOURCE, "learn_correspondence")
+    assert not report_collect.made_from_its_own(tmp_path, source_alone, *corr)
+    assert report_collect.made_from_its_own(tmp_path, whole, *corr)
+    assert report_collect.made_from_its_own(tmp_path, downstream, *corr)
 
 
 def test_ablation_table_names_every_other_param_and_keeps_failures():
@@ -167,7 +167,7 @@ def test_ablation_table_names_every_other_param_and_keeps_failures():
                                 "wall_seconds": 1800.0},
              "evaluate": {"transfer_mean_reward": -21.0, "transfer_ci95": 0.0}},
             {"name": "cartpole", "params": {"env.game": "CartPole-v1"}}]
-    lines = report.ablation_table(rows).splitlines()
+    lines = report_tables.ablation_table(rows).splitlines()
     assert len(lines) == 3
     assert lines[2] == ("| exp1-fw | identity | resnet | 1, 1, 1 | framewise, memory.source_epsilon=1.0 "
                         "| 1500 | 1800 | -21.0 at 250 | -21.0 ± 0.0 |")
@@ -197,9 +197,9 @@ def test_an_experiment_s_metrics_are_read_whole_from_its_commit(tmp_path):
     _write(tmp_path / "metrics/correspondence.json", json.dumps(learned))
     git("add", "-A")
     git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "m")
-    got = report._git_json(tmp_path, "HEAD", "metrics/correspondence.json")
+    got = report_collect._git_json(tmp_path, "HEAD", "metrics/correspondence.json")
     assert got["affine_theta"][1][0] == -1.0 and got["intensity_levels"] == {"87": 168.0}
-    assert report._git_json(tmp_path, "HEAD", "metrics/finetune.json") is None
+    assert report_collect._git_json(tmp_path, "HEAD", "metrics/finetune.json") is None
 
 
 def test_an_experiment_s_cached_output_is_read_from_the_dvc_cache(tmp_path):
@@ -218,5 +218,5 @@ def test_an_experiment_s_cached_output_is_read_from_the_dvc_cache(tmp_path):
     sh("dvc", "repro", "-q")
     sh("git", "add", "-A")
     sh("git", "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "m")
-    assert report._git_json(tmp_path, "HEAD", "m.json") == {"best_step": 200}
-    assert report._git_json(tmp_path, "HEAD", "absent.json") is None
+    assert report_collect._git_json(tmp_path, "HEAD", "m.json") == {"best_step": 200}
+    assert report_collect._git_json(tmp_path, "HEAD", "absent.json") is None

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from ktrl.errors import KtError
-from ktrl.report import collect_experiments
+from ktrl.report_collect import collect_experiments
 from ktrl.sweeps import Point
 
 REMOTE = "ktrl_sweep"  # the name the shared DVC remote is given in each clone's .dvc/config.local

@@ -1,0 +1,158 @@
+"""The report's figures: the fine-tuning arms' learning curves, the correspondence's evaluation
+reward, the source agents' learning curves and the structured generators' maps."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ktrl.config import TargetConfig
+from ktrl.formats.registry import game_format
+from ktrl.io import atomic_path
+from ktrl.report_collect import ARMS, FIGURES, METRICS, read_csv
+from ktrl.report_tables import is_vector, run_label
+from ktrl.tables import cell
+
+
+def _save(fig, name: str) -> Path:
+    path = FIGURES / name
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, bbox_inches="tight", format="png")
+    return path
+
+
+def _finetune_figure(plt, arms: dict[str, list[dict[str, float]]], ylim: tuple[float, float], title: str,
+                     name: str, summary: dict[str, Any] | None = None) -> Path:
+    """The three fine-tuning arms against agent steps, the metric's axis: with `summary` (the
+    finetune.json), the threshold as a dashed line and each arm's first step at it as a dot."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for arm, label, color in ARMS:
+        pts = arms.get(arm) or []
+        ax.plot([p["step"] for p in pts], [p["reward"] for p in pts], label=label, color=color)
+        reached = (summary or {}).get(f"steps_to_threshold_{arm}")
+        if reached is not None:
+            ax.plot([reached], [summary["threshold"]], "o", color=color, markersize=6)
+    if summary and "threshold" in summary:
+        ax.axhline(summary["threshold"], color="black", linestyle="--", linewidth=1,
+                   label=f"threshold {summary['threshold']:g} (dots: first step at it)")
+    window = (summary or {}).get("window_games", 20)
+    ax.set(xlabel="agent steps", ylabel=f"mean score of the last {window} games", ylim=ylim, title=title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    path = _save(fig, name)
+    plt.close(fig)
+    return path
+
+
+def render_figures(rows: list[dict[str, Any]]) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = []
+    arms = {arm: read_csv(METRICS / f"plots/finetune_{arm}.csv") for arm, _, _ in ARMS}
+    if any(arms.values()):
+        summary_path = METRICS / "finetune.json"
+        summary = json.loads(summary_path.read_text()) if summary_path.is_file() else None
+        out.append(_finetune_figure(plt, arms, (-21.5, 21.5), "Learning rotated Pong", "finetune_curves.png",
+                                    summary))
+    frame_rows = [r for r in rows if not is_vector(r["params"])]
+    vector_rows = [r for r in rows if is_vector(r["params"])]
+    for r in vector_rows:
+        curves = {arm: [{k: float(v) for k, v in p.items()} for p in pts]
+                  for arm, pts in (r.get("finetune_curves") or {}).items()}
+        if any(curves.values()):
+            out.append(_finetune_figure(plt, curves, (0, 520), f"{r['name']}: learning "
+                                        f"{r['params'].get('env.game')} through a "
+                                        f"{r['params'].get('target.transform')}",
+                                        f"{r['name']}_finetune_curves.png", r.get("finetune")))
+        pts = [{k: float(v) for k, v in p.items()} for p in r.get("eval_curve") or []]
+        if pts:
+            fig, ax = plt.subplots(figsize=(7, 3.5))
+            ax.plot([p["step"] for p in pts], [p["eval_reward"] for p in pts], marker="o", color="tab:green")
+            ax.set(xlabel="correspondence updates", ylabel="mean return of Q_S(G_T(s))",
+                   ylim=(0, 520), title=f"{r['name']}: {r['params'].get('env.game')} through a "
+                                        f"{r['params'].get('target.transform')} of its state, "
+                                        f"{r['params'].get('correspondence.generator')} G_T")
+            ax.grid(alpha=0.3)
+            out.append(_save(fig, f"{r['name']}_correspondence_eval.png"))
+            plt.close(fig)
+    if frame_rows:
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for r in frame_rows:
+            pts = [{k: float(v) for k, v in p.items()} for p in r.get("eval_curve") or []]
+            if pts:
+                ax.plot([p["step"] for p in pts], [p["eval_reward"] for p in pts], marker="o",
+                        label=f"{r['name']}: {r['params'].get('target.transform')}, {run_label(r['params'])}")
+        ax.set(xlabel="correspondence updates", ylabel="mean score of Q_S(G_T(s)), 5 games",
+               ylim=(-21.5, 21.5), title="Playing the target task through the learned correspondence")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+        out.append(_save(fig, "correspondence_eval.png"))
+        plt.close(fig)
+    out += structured_figures(plt, frame_rows)
+    source = read_csv(METRICS / "plots/source_curve.csv")
+    if source:
+        fig, ax = plt.subplots(figsize=(7, 3.5))
+        ax.plot([p["step"] / 1e6 for p in source], [p["reward"] for p in source], color="tab:blue")
+        ax.set(xlabel="agent steps (millions)", ylabel="mean score of the last 20 games",
+               ylim=(-21.5, 21.5), title="train_source: Q_S learning Pong")
+        ax.grid(alpha=0.3)
+        out.append(_save(fig, "source_curve.png"))
+        plt.close(fig)
+    return out
+
+
+def source_runs_figure(rows: list[dict[str, Any]]) -> list[Path]:
+    """The learning curves of every run that learnt its own Q_S, in one figure (none if fewer
+    than two such runs)."""
+    runs = [r for r in rows if r.get("source_ran") and r.get("source_curve")]
+    if len(runs) < 2:
+        return []
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for r in runs:
+        pts = [{k: float(v) for k, v in p.items()} for p in r["source_curve"]]
+        m = r.get("source") or {}
+        label = f"{r['name']}: eval {cell(m.get('eval_mean_reward'))}, {cell(m.get('train_seconds'), 0)} s"
+        ax.plot([p["step"] / 1e6 for p in pts], [p["reward"] for p in pts], label=label)
+    ax.set(xlabel="agent steps (millions)", ylabel="mean score of the last 20 games", ylim=(-21.5, 21.5),
+           title="train_source: every run that learnt its own Q_S")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    path = _save(fig, "source_runs.png")
+    plt.close(fig)
+    return [path]
+
+
+def structured_figures(plt, rows: list[dict[str, Any]]) -> list[Path]:
+    """<name>_structured.png for each row whose G_T has structured layers (an affine matrix, a
+    grey-level map): learned beside what undoes the target exactly. The target's parameters are
+    the row's, else params.yaml's (an experiment records only the params it changed)."""
+    base = {"transform": "identity", "map_seed": 0, "zoom": 1.0, "shift": (0, 0), "gamma": 1.0,
+            **(yaml.safe_load(Path("params.yaml").read_text()).get("target") or {})}
+    out = []
+    for r in rows:
+        p = r["params"]
+        values = {**base, **{k.split(".", 1)[1]: v for k, v in p.items() if k.startswith("target.")}}
+        target = TargetConfig(**{**values, "shift": tuple(values["shift"])})
+        fmt = game_format(str(p.get("env.game") or "pong"))
+        fig = fmt.mapping_figure(plt, r.get("correspondence") or {}, target,
+                                 f"{r['name']}: {p.get('correspondence.generator')} G_T on "
+                                 f"{p.get('target.transform')} Pong")
+        if fig is not None:
+            out.append(_save(fig, f"{_file_name(r['name'])}_structured.png"))
+            plt.close(fig)
+    return out
+
+
+def _file_name(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)

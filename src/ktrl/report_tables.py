@@ -1,0 +1,143 @@
+"""The report's markdown tables: results, source runs, the ablation and fine-tuning."""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from ktrl.errors import KtError
+from ktrl.formats.registry import game_format
+from ktrl.report_collect import METRICS, PARAM_KEYS
+from ktrl.tables import cell, markdown
+
+PAPER_GENERATORS = ("rotation", "resnet", "resnet_rotation", None)  # None: an older snapshot
+# The paper's figures, read off by DESIGN.md: best reward of Q_S(G_T(s)) on the target.
+PAPER = {
+    ("identity", "all lambdas 1"): "about +19 within about 8k steps",
+    ("identity", "CycleGAN"): "about +19, then collapses",
+    ("identity", "GAN"): "-21 to -18",
+    ("rot90", "lambda_m 10"): "about +20 at about 39k steps",
+    ("rot90", "GAN"): "-21",
+    ("rot90", "CycleGAN"): "-21",
+    ("rot90", "ResNet, lambda_m 10"): "peaks near -15.6",
+    ("rot90", "ResNet, lambda_m 1, lambda_cyc 1"): "peaks near -15.6",
+}
+
+
+def is_vector(params: dict[str, Any]) -> bool:
+    """Whether a run's game has vector states, as the registry says (pong where none is named)."""
+    try:
+        return game_format(str(params.get("env.game") or "pong")).name == "vectors"
+    except KtError:  # a game of no format here: not a vector-state run this report can draw
+        return False
+
+
+def run_label(params: dict[str, Any]) -> str:
+    lc, lq, lm = (float(params.get(k) or 0) for k in ("lambda_cyc", "lambda_q", "lambda_m"))
+    gen = params.get("correspondence.generator")
+    if lc == lq == lm == 0:
+        kind = "GAN"
+    elif lq == lm == 0:
+        kind = "CycleGAN"
+    elif lc == lq == lm == 1:
+        kind = "all lambdas 1"
+    else:
+        kind = (f"lambda_m {lm:g}" + (f", lambda_q {lq:g}" if lq else "")
+                + (f", lambda_cyc {lc:g}" if lc else ""))
+    resnet = gen in ("resnet", "resnet_rotation") and params.get("target.transform") != "identity"
+    return ("ResNet, " + kind) if resnet else kind
+
+
+def results_table(rows: list[dict[str, Any]]) -> str:
+    header = ["run", "task", "target", "generator", "lambdas (cyc, q, m)", "best eval reward", "at step",
+              "angle", "transfer reward (30 games) ± 95% CI", "transfer ratio", "wall s", "paper"]
+    cells = []
+    for r in rows:
+        p, c, e = r["params"], r.get("correspondence") or {}, r.get("evaluate") or {}
+        label = run_label(p)
+        transfer = (f"{cell(e.get('transfer_mean_reward'))} ± {cell(e.get('transfer_ci95'))}"
+                    if e else "–")
+        paper = ("– (the paper shows Atari only)" if is_vector(p)
+                 else "– (not in the paper)" if p.get("correspondence.generator") not in PAPER_GENERATORS
+                 else PAPER.get((str(p.get("target.transform")), label), "–"))
+        cells.append([
+            r["name"], str(p.get("env.game") or "pong"), str(p.get("target.transform")),
+            str(p.get("correspondence.generator")),
+            f"{cell(p.get('lambda_cyc'), 0)}, {cell(p.get('lambda_q'), 0)}, {cell(p.get('lambda_m'), 0)}",
+            cell(c.get("best_eval_reward")), cell(c.get("best_step")), cell(c.get("angle_degrees")),
+            transfer, cell(e.get("transfer_ratio"), 2), cell(c.get("wall_seconds"), 0), paper])
+    return "\n".join(markdown(header, cells))
+
+
+def source_table(rows: list[dict[str, Any]]) -> str:
+    """Every run that learnt its own Q_S: the params it changed, its agent steps, whether it
+    stopped early, its time, where the time went, and its 20-game evaluation."""
+    header = ["run", "params changed", "agent steps", "stopped early", "train s", "agent steps/s",
+              "env / act / learn s", "eval (20 games) ± std"]
+    cells = []
+    for r in rows:
+        m = r.get("source") or {}
+        if not r.get("source_ran") or not m:
+            continue
+        changed = ", ".join(f"{k}={v}" for k, v in sorted(r["params"].items())
+                            if k not in PARAM_KEYS and v is not None) or "–"
+        phases = (" / ".join(cell(m.get(f"{k}_seconds"), 0) for k in ("env", "act", "learn"))
+                  if "env_seconds" in m else "–")
+        cells.append([r["name"], changed, cell(m.get("env_steps")), cell(m.get("stopped_early", False)),
+                      cell(m.get("train_seconds"), 0), cell(m.get("steps_per_second"), 0), phases,
+                      f"{cell(m.get('eval_mean_reward'))} ± {cell(m.get('eval_std_reward'))}"])
+    return "\n".join(markdown(header, cells))
+
+
+def _option(key: str, value: Any) -> str:
+    short = key.removeprefix("correspondence.")
+    return f"{short}={value}" if not isinstance(value, bool) else (short if value else f"no {short}")
+
+
+def ablation_table(rows: list[dict[str, Any]]) -> str:
+    """The frame-task experiments as an ablation: each row a named experiment, every param it sets
+    beyond the table's own columns, its updates, wall time, best eval and 30-game transfer."""
+    header = ["experiment", "target", "generator", "lambdas (cyc, q, m)", "other params", "updates",
+              "wall s", "best eval (5 games) at step", "transfer (30 games) ± 95% CI"]
+    cells = []
+    for r in rows:
+        p, c, e = r["params"], r.get("correspondence") or {}, r.get("evaluate") or {}
+        if is_vector(p) or r["name"].startswith("default"):
+            continue
+        others = ", ".join(_option(k, v) for k, v in sorted(p.items())
+                           if k not in PARAM_KEYS and v is not None)
+        transfer = (f"{cell(e.get('transfer_mean_reward'))} ± {cell(e.get('transfer_ci95'))}"
+                    if e else "–")
+        best = (f"{cell(c.get('best_eval_reward'))} at {cell(c.get('best_step'))}"
+                if c.get("best_eval_reward") is not None else "–")
+        cells.append([
+            r["name"], str(p.get("target.transform")), str(p.get("correspondence.generator")),
+            f"{cell(p.get('lambda_cyc'), 0)}, {cell(p.get('lambda_q'), 0)}, {cell(p.get('lambda_m'), 0)}",
+            others or "–", cell(c["steps"] if c.get("steps") is not None else p.get("correspondence.steps")),
+            cell(c.get("wall_seconds"), 0), best, transfer])
+    return "\n".join(markdown(header, cells))
+
+
+def finetune_table(f: dict[str, Any] | None = None, task: str = "rotated Pong") -> str:
+    """The fine-tuning comparison: of the default run (metrics/finetune.json), or `f`."""
+    if f is None:
+        path = METRICS / "finetune.json"
+        if not path.is_file():
+            return ""
+        f = json.loads(path.read_text())
+    cells = []
+    for arm, name in (("transfer", "Q_S∘C, C fixed (transfer)"), ("naive", "Q_S without C (naive)"),
+                      ("scratch", "from scratch")):
+        steps, played = f.get(f"steps_to_threshold_{arm}"), f.get(f"last_step_{arm}")
+        cells.append([name, cell(f.get(f"first_window_reward_{arm}")),
+                      cell(f.get(f"final_window_reward_{arm}")),
+                      f"{steps:,}" if steps is not None else "not reached",
+                      f"{played:,}" if played is not None else "–"])
+    lines = [f"Fine-tuning on {task}, at most {f['budget_steps']:,} agent steps per arm, threshold "
+             f"{f['threshold']:g} (mean of the last {f['window_games']} games):", "",
+             *markdown(["arm", "first 20 games", "last 20 games", "steps to threshold", "curve ends at"],
+                       cells)]
+    red = f.get("training_time_reduction")
+    lines += ["", f"training_time_reduction = 1 - transfer / scratch = **{cell(red, 3)}**"
+              + (" (scratch censored at the budget: a lower bound)" if f.get("scratch_censored") else "")]
+    return "\n".join(lines)
