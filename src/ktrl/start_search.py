@@ -54,6 +54,8 @@ def search_start(models: Models, fmt: StateFormat, batch: Batch, q: PreciseQ, en
         for name in ("g_t", "g_s"):
             layers = fmt.search_layers(getattr(models, name))
             score = scorer(models, batch, q, env_model, loss, scored[name], noise)
+            rank = mean_ranker(getattr(models, name), *((batch.real_t, batch.real_s) if name == "g_t"
+                                                         else (batch.real_s, batch.real_t)))
             # L_M does not see G_S: scored on it alone, every G_S candidate ties and the first is kept.
             ties = name == "g_s" and set(scored[name]) == {"m"}
             coarse = [layer for layer in layers if layer.coarse_candidates()]
@@ -62,7 +64,7 @@ def search_start(models: Models, fmt: StateFormat, batch: Batch, q: PreciseQ, en
                 first = first or losses
             for _ in range(2 if len(layers) > 1 else 1):
                 for layer in layers:
-                    losses = search_layer(layer, offset, candidates, score, ties)
+                    losses = search_layer(layer, offset, candidates, score, ties, rank)
                     first = first or losses
     return first
 
@@ -103,13 +105,35 @@ def search_combinations(coarse: list[SearchedLayer], score: Score) -> list[float
     return losses
 
 
-def search_layer(layer: SearchedLayer, offset: float, candidates: int, score: Score,
-                 ties: bool) -> list[float]:
+def mean_ranker(generator: nn.Module, inputs: torch.Tensor, other: torch.Tensor) -> Callable[[], float]:
+    """The distance of the generator's mean output frame to `other`'s mean frame, computed on the
+    mean input alone: for a linear map (an affine sampling) exactly `mean_frame_distance` of the
+    whole batch, at the cost of one state."""
+    mean_in = inputs.float().mean(0, keepdim=True)
+    mean_other = other[:, -1].float().mean(0)
+    return lambda: float((generator(mean_in)[0, -1].float() - mean_other).abs().mean())
+
+
+def shortlisted(layer: SearchedLayer, values: list[torch.Tensor], rank: Callable[[], float]
+                ) -> list[torch.Tensor]:
+    """The best `layer.shortlist` candidates of each group by `rank`, groups in their first order."""
+    groups: dict[object, list[tuple[float, int]]] = {}
+    for k, v in enumerate(values):
+        layer.searched.copy_(v)
+        groups.setdefault(layer.shortlist_group(v), []).append((rank(), k))
+    return [values[k] for members in groups.values() for _, k in sorted(members)[:layer.shortlist]]
+
+
+def search_layer(layer: SearchedLayer, offset: float, candidates: int, score: Score, ties: bool,
+                 rank: Callable[[], float] | None = None) -> list[float]:
     """Each stage of the layer's search: its candidates scored (only the first where all tie), the
-    best kept. Returns the losses of the first stage."""
+    best kept; with `layer.shortlist`, only the best few of each group by `rank` (the mean frame's
+    distance) are scored. Returns the losses of the first stage."""
     first: list[float] = []
     for stage in layer.search_stages(offset, candidates):
         values = stage(layer.searched.detach().clone())
+        if rank is not None and not ties and layer.shortlist > 0:
+            values = shortlisted(layer, values, rank)
         losses = []
         for v in values if not ties else values[:1]:
             layer.searched.copy_(v)

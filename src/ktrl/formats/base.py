@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import contextlib
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Hashable
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -31,9 +31,18 @@ class SearchedLayer:
     order: each takes the current value and returns the candidates to score; `offset` in [0, 1) is
     drawn once per search, `count` is correspondence.angle_candidates."""
 
-    # Scored for G_T on L_M relative to how much its output changes (`relative_model_loss`), for a
-    # layer that can crop or flatten the picture; else on L_M itself.
+    # Scored for G_T on L_M relative to how much its output changes (`relative_model_loss`) plus
+    # the distance of its mean frame to the source's, for a layer that can crop, zoom, shift or
+    # flatten the picture; else on L_M itself.
     relative_search: bool = False
+    # > 0: a stage's candidates are first ranked by the mean frame's distance alone (one mapped
+    # image a candidate), and only the best `shortlist` of each group (`shortlist_group`) are scored
+    # in full.
+    shortlist: int = 0
+
+    def shortlist_group(self, value: torch.Tensor) -> Hashable:
+        """The group of a candidate whose best few are scored in full (with `shortlist`)."""
+        return None
 
     @property
     def searched(self) -> nn.Parameter:

@@ -32,8 +32,8 @@ from ktrl.formats.base import SearchedLayer
 # The affine search's candidates (in the units of affine_grid: the frame spans [-1, 1]).
 # Each list starts at the identity: where every candidate scores the same, the first is kept.
 AFFINE_SCALES = (1.0, 0.8, 0.9, 1.1, 1.2, 1.3)  # > 1 shows a wider area: the picture shrinks
-AFFINE_COARSE_SHIFT = (0, -4, 4, -8, 8, -12, 12)  # pixels, each axis
-AFFINE_FINE_SHIFT = (0, -1, 1, -2, 2)  # pixels about the best coarse shift
+AFFINE_SHIFT = tuple(sorted(range(-12, 13), key=abs))  # whole pixels, each axis: 0, -1, 1, ...
+AFFINE_FINE_SHIFT = (0, -1, 1, -2, 2)  # pixels about the best of those
 # The 2x2 matrices of the dihedral group in affine_grid's (x, y) = (column, row) coordinates.
 DIHEDRAL_XY = (((1, 0), (0, 1)), ((0, -1), (1, 0)), ((-1, 0), (0, -1)), ((0, 1), (-1, 0)),
                ((-1, 0), (0, 1)), ((1, 0), (0, -1)), ((0, 1), (1, 0)), ((0, -1), (-1, 0)))
@@ -99,6 +99,7 @@ class AffineGenerator(SearchedLayer, nn.Module):
     """
 
     relative_search = True  # a shift or a zoom can crop what L_M would have to predict
+    shortlist = 1  # the shift of each orientation and scale whose mean frame is closest, scored in full
 
     def __init__(self, height: int = 84, width: int = 84):
         super().__init__()
@@ -110,30 +111,30 @@ class AffineGenerator(SearchedLayer, nn.Module):
         return self.theta
 
     def search_stages(self, offset: float, count: int):
-        """The eight dihedral elements at each scale in AFFINE_SCALES, unshifted; then, in the best
-        one's orientation, every scale with every shift of a coarse whole-pixel grid, scored
-        together (a shifted target's unshifted candidates rank a zoom-in first, so a scale fixed
-        before the shifts are tried misses the inverse); then a fine shift grid about the best."""
+        """The eight dihedral elements at each scale in AFFINE_SCALES with every whole-pixel shift in
+        AFFINE_SHIFT on each axis, all together (a zoom and a shift chosen apart miss each other:
+        unshifted, a shifted target's candidates rank a zoom-in first; on Pong, a shift 2 pixels off
+        scores worse than none), the shift of each orientation and scale shortlisted by the mean
+        frame; then a fine shift grid about the best."""
         h, w = self.size
 
         def theta(linear: torch.Tensor, dx: float, dy: float) -> torch.Tensor:
             return torch.cat([linear, torch.tensor([[2.0 * dx / w], [2.0 * dy / h]])], 1)
 
-        def linear(current: torch.Tensor) -> list[torch.Tensor]:
-            return [theta(s * torch.tensor(m, dtype=torch.float32), 0, 0)
-                    for m in DIHEDRAL_XY for s in AFFINE_SCALES]
-
-        def scaled_shifts(current: torch.Tensor) -> list[torch.Tensor]:
-            orientation = torch.sign(current[:, :2])  # the dihedral element of a scaled one
-            return [theta(s * orientation, dx, dy) for s in AFFINE_SCALES
-                    for dy in AFFINE_COARSE_SHIFT for dx in AFFINE_COARSE_SHIFT]
+        def every(current: torch.Tensor) -> list[torch.Tensor]:
+            return [theta(s * torch.tensor(m, dtype=torch.float32), dx, dy) for m in DIHEDRAL_XY
+                    for s in AFFINE_SCALES for dy in AFFINE_SHIFT for dx in AFFINE_SHIFT]
 
         def fine_shifts(current: torch.Tensor) -> list[torch.Tensor]:
             x0, y0 = float(current[0, 2]) * w / 2, float(current[1, 2]) * h / 2
             return [theta(current[:, :2], x0 + dx, y0 + dy)
                     for dy in AFFINE_FINE_SHIFT for dx in AFFINE_FINE_SHIFT]
 
-        return [linear, scaled_shifts, fine_shifts]
+        return [every, fine_shifts]
+
+    def shortlist_group(self, value: torch.Tensor) -> tuple[float, ...]:
+        """A candidate's linear part: its orientation and scale."""
+        return tuple(round(float(x), 4) for x in value[:, :2].flatten())
 
     def coarse_candidates(self) -> list[torch.Tensor]:
         """The eight dihedral elements, unscaled and unshifted."""
