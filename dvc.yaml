@@ -230,6 +230,7 @@ stages:
       - stages/learn_correspondence.py
       - src/ktrl/checkpoint.py
       - src/ktrl/correspondence.py
+      - src/ktrl/cyclegan.py
       - src/ktrl/env_model_fit.py
       - src/ktrl/envs.py
       - src/ktrl/formats/base.py
@@ -261,6 +262,7 @@ stages:
       - src/ktrl/q_views.py
       - src/ktrl/runtime.py
       - src/ktrl/seeds.py
+      - src/ktrl/start_search.py
       - src/ktrl/training.py
       - src/ktrl/unit_range.py
       - models/q_source.pt
@@ -545,6 +547,9 @@ stages:
       - src/ktrl/modelio.py
       - src/ktrl/movie.py
       - src/ktrl/report.py
+      - src/ktrl/report_collect.py
+      - src/ktrl/report_figures.py
+      - src/ktrl/report_tables.py
       - src/ktrl/runtime.py
       - src/ktrl/seeds.py
       - src/ktrl/tables.py
