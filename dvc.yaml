@@ -159,7 +159,7 @@ stages:
       - src/ktrl/progress.py
       - src/ktrl/runtime.py
       - src/ktrl/seeds.py
-      - targets
+      - targets/example.py
     params:
       - seed
       - env
@@ -269,7 +269,7 @@ stages:
       - models/env_model.pt
       - data/memories/source.zarr
       - data/memories/target.zarr
-      - targets
+      - targets/example.py
     params:
       - seed
       - device
@@ -323,7 +323,7 @@ stages:
       - src/ktrl/unit_range.py
       - models/q_source.pt
       - models/g_target.pt
-      - targets
+      - targets/example.py
     params:
       - seed
       - device
@@ -372,7 +372,7 @@ stages:
       - src/ktrl/unit_range.py
       - models/q_source.pt
       - models/g_target.pt
-      - targets
+      - targets/example.py
     params:
       - seed
       - device
@@ -564,7 +564,7 @@ stages:
       - metrics/plots/finetune_transfer.csv
       - metrics/plots/finetune_naive.csv
       - metrics/plots/finetune_scratch.csv
-      - targets
+      - targets/example.py
     params:
       - seed
       - env

@@ -3,7 +3,7 @@
     target.transform: targets.example:dim_right_half     (frames, for env.game: pong)
     target.transform: targets.example:cartpole_degrees   (vector states, for CartPole-v1)
 
-DVC runs every stage in the repository root, where `targets` is importable; this folder is a
+DVC runs every stage in the repository root, where `targets` is importable; this file is a
 dependency of every stage that plays or reads the target task (dvc.yaml), so a change here reruns
 them. A transform composes with the built-in ones: `rot90+targets.example:dim_right_half`.
 """
