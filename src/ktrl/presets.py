@@ -7,7 +7,7 @@ through a seeded signed permutation of its state as the target, the linear gener
 `exp1-fw-800` (Experiment 1, identical target) and `exp2-rr-fw` (the paper's ResNet arm of
 Experiment 2) are the frame-wise ResNet recipe of docs/correspondence.md; `exp1-fw` is the same
 recipe at 400 updates; `affine-rot90`, `affine-zoom`, `affine-shift`, `intensity-invert` and
-`affint-rot90-invert` the structured generators on Pong seen through those transforms
+`affint-rot90-invert-joint` the structured generators on Pong seen through those transforms
 (docs/structured.md); `breakout` Breakout as the source task (docs/targets.md).
 """
 
@@ -56,8 +56,8 @@ PRESETS: dict[str, dict[str, Any]] = {
     "affine-shift": {"target.transform": "shift", **STRUCTURED, "correspondence.generator": "affine"},
     "intensity-invert": {"target.transform": "invert", **STRUCTURED,
                          "correspondence.generator": "intensity"},
-    "affint-rot90-invert": {"target.transform": "rot90+invert", **STRUCTURED,
-                            "correspondence.generator": "affine+intensity"},
+    "affint-rot90-invert-joint": {"target.transform": "rot90+invert", **STRUCTURED,
+                                  "correspondence.generator": "affine+intensity"},
     # Breakout as the source task: its scores from ktrl.games (no early stop; 30 is learned).
     "breakout": {"env.game": "breakout"},
     "cartpole": {
