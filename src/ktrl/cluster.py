@@ -197,6 +197,15 @@ def _pull(job: Job, name: str, pull_cache: bool, entry: dict[str, Any], out: dic
                            f"done on {out['worker']} in {out['seconds']:.0f} s"), flush=True)
 
 
+def new_record(job: Job, points: list[Point], retries: int, meta: dict[str, Any]) -> dict[str, Any]:
+    """A sweep's record before any point ran: how it was made, and every point pending."""
+    return {
+        "name": job.sweep, "base": job.base, "targets": list(job.targets), "git_remote": job.git_remote,
+        "dvc_remote": job.dvc_remote, "retries": retries, **meta,
+        "points": [{"name": p.name, "sets": [list(s) for s in p.sets], "status": "pending", "attempts": 0}
+                   for p in points]}
+
+
 def run_sweep(points: list[Point], job: Job, address: str | None = None, retries: int = 1,
               pull_cache: bool = True, meta: dict[str, Any] | None = None, rerun: bool = False,
               on_update: Callable[[dict[str, Any]], None] = lambda record: None,
@@ -211,11 +220,7 @@ def run_sweep(points: list[Point], job: Job, address: str | None = None, retries
     sha = publish_base(job, root)
     job = dataclasses.replace(job, base=sha)
     kept = set() if rerun else finished_on_remote(job, root) & {p.name for p in points}
-    record: dict[str, Any] = {
-        "name": job.sweep, "base": sha, "targets": list(job.targets), "git_remote": job.git_remote,
-        "dvc_remote": job.dvc_remote, "retries": retries, **(meta or {}),
-        "points": [{"name": p.name, "sets": [list(s) for s in p.sets], "status": "pending", "attempts": 0}
-                   for p in points]}
+    record = new_record(job, points, retries, meta or {})
     by_name = {p["name"]: p for p in record["points"]}
     # "local": a new cluster of this machine's CPUs even where RAY_ADDRESS is set or `ray start` ran
     ray.init(address=address or "local", log_to_driver=False, include_dashboard=False,

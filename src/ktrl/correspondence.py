@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import copy
 import math
-import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
@@ -38,7 +37,7 @@ from ktrl.q_views import PreciseQ
 from ktrl.runtime import Rngs
 from ktrl.seeds import SELECTION
 from ktrl.start_search import search_start
-from ktrl.training import PeriodicSave
+from ktrl.training import PeriodicSave, restore_learner
 
 
 def transfer_policy(q_net: nn.Module, g_t: nn.Module, device: torch.device, fmt: StateFormat):
@@ -138,21 +137,18 @@ class Learner:
 
     def checkpoint(self) -> dict[str, Any]:
         """Everything a resumed run needs to go on as this one would."""
+        opt_g, opt_d = self.opts
         return {**{n: getattr(self.models, n).state_dict() for n in ("g_s", "g_t", "d_s", "d_t")},
-                "opts": [o.state_dict() for o in self.opts],
+                "opt_g": opt_g.state_dict(), "opt_d": opt_d.state_dict(),
                 "pools": [self.pools[0].images, self.pools[1].images], "log": self.log.state(),
-                "rng": self.rng.bit_generator.state, "noise": self.noise.get_state(),
+                "rng": self.rng.bit_generator.state, "gen": self.noise.get_state(),
                 "state": dict(vars(self.state))}
 
     def restore(self, saved: dict[str, Any]) -> None:
-        for name in ("g_s", "g_t", "d_s", "d_t"):
-            getattr(self.models, name).load_state_dict(saved[name])
-        for opt, s in zip(self.opts, saved["opts"], strict=True):
-            opt.load_state_dict(s)
+        opt_g, opt_d = self.opts
+        restore_learner(saved, {**{n: getattr(self.models, n) for n in ("g_s", "g_t", "d_s", "d_t")},
+                                "opt_g": opt_g, "opt_d": opt_d}, self.log, self.rng, self.noise)
         self.pools[0].images, self.pools[1].images = saved["pools"]
-        self.log.restore(saved["log"])
-        self.rng.bit_generator.state = saved["rng"]
-        self.noise.set_state(saved["noise"])
         self.state = LearnerState(**saved["state"])
 
     def search(self) -> None:
@@ -228,7 +224,6 @@ def learn_correspondence(cfg: CorrespondenceConfig, loss: LossSettings, task: Ta
     saved = ckpt.load()
     if saved is not None:
         run.restore(saved)
-        print(f"resuming from checkpoint at step {run.state.step}", file=sys.stderr)
     else:
         run.search()
     if progress:

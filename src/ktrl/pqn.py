@@ -9,7 +9,6 @@ passes of `minibatches` minibatches. Rewards are clipped to their sign for learn
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -18,15 +17,15 @@ import numpy as np
 import torch
 from torch import nn
 
-from ktrl.checkpoint import Checkpointer, saved_on_interrupt
+from ktrl.checkpoint import Checkpointer
 from ktrl.config import EnvConfig, SourceConfig, TargetConfig
 from ktrl.envs import EnvGroups, Envs, EpisodeTracker
 from ktrl.formats.registry import state_format
 from ktrl.losses import q_lambda_returns
-from ktrl.progress import linear_schedule
+from ktrl.progress import LearningLog, linear_schedule
 from ktrl.runtime import Rngs, bf16_autocast
 from ktrl.seeds import resumed
-from ktrl.training import NEVER, PeriodicSave, Stop, TrainResult, finish
+from ktrl.training import NEVER, PeriodicSave, Stop, TrainResult, finish, restore_learner, run_units
 
 
 def _layout(x: torch.Tensor, channels_last: bool) -> torch.Tensor:
@@ -129,7 +128,6 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
     batch = n * horizon
     num_updates = math.ceil(cfg.total_steps / batch)
     rng, gen = rngs
-
     fmt = state_format(env_cfg)
     probe = fmt.open_envs(env_cfg, 1, seed)
     n_actions, obs_shape = probe.n_actions, probe.obs_shape
@@ -140,78 +138,86 @@ def train_pqn(cfg: SourceConfig, env_cfg: EnvConfig, seed: int, rngs: Rngs, devi
     optimizer = torch.optim.RAdam if p.optimizer == "radam" else torch.optim.Adam
     opt = optimizer([w for w in net.parameters() if w.requires_grad], lr=p.lr, eps=1e-5)
     log = stop.log(num_updates * batch, cfg.curve_every)
-    start = 0
     saved = ckpt.load()
     if saved is not None:
-        net.load_state_dict(saved["net"])
-        opt.load_state_dict(saved["opt"])
-        log.restore(saved["log"])
-        rng.bit_generator.state = saved["rng"]
-        gen.set_state(saved["gen"])
-        start = saved["update"]
-        print(f"resuming from checkpoint at step {log.steps}", file=sys.stderr)
+        restore_learner(saved, {"net": net, "opt": opt}, log, rng, gen)
+    done = [saved["update"] if saved is not None else 0]  # finished updates
 
     def open_group(size: int, group_seed: int) -> Envs:
         group = fmt.open_envs(env_cfg, size, group_seed, target_task)
         return group if wrap_envs is None else wrap_envs(group)
 
     # A resumed run plays new games: the emulators' state is not part of the checkpoint.
-    envs = EnvGroups.open(open_group, n, resumed(seed, n, start), 2 if p.overlap else 1)
-    act_threads = acting_threads(len(envs.groups) > 1, env_cfg.num_threads)
-    explore, random_actions = np.zeros(n, bool), np.zeros(n, np.int64)
-    tracker = EpisodeTracker(n)
-    obs = envs.reset()
+    envs = EnvGroups.open(open_group, n, resumed(seed, n, done[0]), 2 if p.overlap else 1)
+    actor = Actor(net, rng, n, n_actions, device, cfg, log, acting_threads(len(envs.groups) > 1,
+                                                                            env_cfg.num_threads))
+    obs = [envs.reset()]
     if progress:
         log.start_bar()
-
-    ro = Rollout.empty(horizon, n, obs)
-    loss_val = float("nan")
-    done = start
+    ro = Rollout.empty(horizon, n, obs[0])
 
     def save() -> None:  # the state after `done` finished updates
         ckpt.save({"net": net.state_dict(), "opt": opt.state_dict(), "log": log.state(),
-                   "rng": rng.bit_generator.state, "gen": gen.get_state(), "update": done})
+                   "rng": rng.bit_generator.state, "gen": gen.get_state(), "update": done[0]})
 
-    saver = PeriodicSave(log, cfg.checkpoint_seconds, num_updates, save)
+    def update(u: int) -> None:
+        eps = linear_schedule(p.eps_start, p.eps_end, p.eps_decay_fraction * cfg.total_steps, u * batch)
+        for group in opt.param_groups:
+            group["lr"] = p.lr * (1.0 - u / num_updates) if p.lr_decay else p.lr
+        obs[0] = actor.rollout(envs, obs[0], ro, eps)
+        with log.phase("learn"):
+            loss = _learn(net, opt, ro, obs[0], cfg, gen, device)
+        log.advance(batch, eps=eps, loss=loss)
+        done[0] = u + 1
 
-    with saved_on_interrupt(save):
-        for update in range(start, num_updates):
-            if stop.reached(log, net):
-                save()
-                break
-            frac_steps = update * batch
-            eps = linear_schedule(p.eps_start, p.eps_end, p.eps_decay_fraction * cfg.total_steps,
-                                  frac_steps)
-            for group in opt.param_groups:
-                group["lr"] = p.lr * (1.0 - update / num_updates) if p.lr_decay else p.lr
-            net.eval()
-            ro.trunc_value.zero_()
-
-            def act(t: int, part: slice, seen: np.ndarray, eps: float = eps) -> np.ndarray:
-                with log.phase("act"):
-                    if part.start == 0:  # step t's draws for all n, in one order however they step
-                        explore[:] = rng.random(n) < eps
-                        random_actions[:] = rng.integers(0, n_actions, n)
-                    q = _q(net, seen, device, cfg)
-                    actions = np.where(explore[part], random_actions[part], q.argmax(1).numpy())
-                    ro.obs[t, part], ro.actions[t, part], ro.value[t, part] = seen, actions, q.max(1).values
-                    return actions
-
-            with _torch_threads(act_threads):
-                for t, step in enumerate(envs.play(obs, horizon, act, log.phase)):
-                    with log.phase("act"):
-                        ro.reward[t] = torch.from_numpy(np.sign(step.reward))
-                        ro.terminated[t] = torch.from_numpy(step.terminated)
-                        ro.cut[t] = torch.from_numpy(step.terminated | step.truncated)
-                        trunc_only = step.truncated & ~step.terminated
-                        if trunc_only.any():
-                            ro.trunc_value[t, torch.from_numpy(trunc_only)] = _q(
-                                net, step.final_obs[trunc_only], device, cfg).max(1).values
-                        log.add_games([ret for _, ret, _ in tracker.update(step.reward, ro.cut[t].numpy())])
-                        obs = step.obs
-            with log.phase("learn"):
-                loss_val = _learn(net, opt, ro, obs, cfg, gen, device)
-            log.advance(batch, eps=eps, loss=loss_val)
-            done = update + 1
-            saver.after(done)
+    run_units(range(done[0], num_updates), update, stop, log, net,
+              PeriodicSave(log, cfg.checkpoint_seconds, num_updates, save), save)
     return finish(envs, log, net)
+
+
+@dataclass
+class Actor:
+    """The epsilon-greedy policy of n environments, filling a rollout step by step."""
+
+    net: nn.Module
+    rng: np.random.Generator
+    n: int
+    n_actions: int
+    device: torch.device
+    cfg: SourceConfig
+    log: LearningLog
+    threads: int  # torch's threads while the environments step
+
+    def __post_init__(self) -> None:
+        self.explore, self.random_actions = np.zeros(self.n, bool), np.zeros(self.n, np.int64)
+        self.tracker = EpisodeTracker(self.n)
+
+    def rollout(self, envs: EnvGroups, obs: np.ndarray, ro: Rollout, eps: float) -> np.ndarray:
+        """`ro` filled with one rollout from `obs` at exploration `eps`; returns the last states."""
+        net, log, cfg, device = self.net, self.log, self.cfg, self.device
+        net.eval()
+        ro.trunc_value.zero_()
+
+        def act(t: int, part: slice, seen: np.ndarray) -> np.ndarray:
+            with log.phase("act"):
+                if part.start == 0:  # step t's draws for all n, in one order however they step
+                    self.explore[:] = self.rng.random(self.n) < eps
+                    self.random_actions[:] = self.rng.integers(0, self.n_actions, self.n)
+                q = _q(net, seen, device, cfg)
+                actions = np.where(self.explore[part], self.random_actions[part], q.argmax(1).numpy())
+                ro.obs[t, part], ro.actions[t, part], ro.value[t, part] = seen, actions, q.max(1).values
+                return actions
+
+        with _torch_threads(self.threads):
+            for t, step in enumerate(envs.play(obs, ro.obs.shape[0], act, log.phase)):
+                with log.phase("act"):
+                    ro.reward[t] = torch.from_numpy(np.sign(step.reward))
+                    ro.terminated[t] = torch.from_numpy(step.terminated)
+                    ro.cut[t] = torch.from_numpy(step.terminated | step.truncated)
+                    trunc_only = step.truncated & ~step.terminated
+                    if trunc_only.any():
+                        ro.trunc_value[t, torch.from_numpy(trunc_only)] = _q(
+                            net, step.final_obs[trunc_only], device, cfg).max(1).values
+                    log.add_games([ret for _, ret, _ in self.tracker.update(step.reward, ro.cut[t].numpy())])
+                    obs = step.obs
+        return obs

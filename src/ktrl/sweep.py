@@ -32,7 +32,8 @@ def _absolute(url: str) -> str:
     return str(Path(url).resolve())
 
 
-def main(argv: list[str] | None = None) -> None:
+def parser() -> argparse.ArgumentParser:
+    """The command line: `run` a sweep, `show` its table."""
     parser = argparse.ArgumentParser(prog="python -m ktrl.sweep", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -68,7 +69,11 @@ def main(argv: list[str] | None = None) -> None:
     s.add_argument("--write", action="store_true",
                    help="take each finished point's metrics again from metrics/experiments/ (after "
                         "`python -m ktrl.report collect`) and rewrite the sweep's .json, .md and figures")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parser().parse_args(argv)
     try:
         if args.command == "show":
             record = sweeps.read(args.name)
@@ -77,41 +82,46 @@ def main(argv: list[str] | None = None) -> None:
                     print(path)
             print(sweeps.table(record))
             return
-        sets = [sweeps.parse_setting(t) for t in args.set]
-        grid = [sweeps.parse_assignment(g, "--grid") for g in args.grid]
-        pts = sweeps.points(args.name, grid, args.seeds, sets, args.seed_key)
-        sweeps.check_keys(pts)
-        if args.cpus_per_point < 1 or args.gpus_per_point < 0 or args.retries < 0:
-            raise KtError("--cpus-per-point must be >= 1, --gpus-per-point and --retries >= 0")
-        job = Job(sweep=args.name, git_remote=_absolute(args.git_remote),
-                  dvc_remote=_absolute(args.dvc_remote), targets=tuple(args.target),
-                  cpus=args.cpus_per_point, gpus=args.gpus_per_point,
-                  workdir=str(Path(args.workdir).resolve()) if args.workdir else None)
-        meta = {"grid": [[k, v] for k, v in grid], "seed_key": args.seed_key, "seeds": args.seeds,
-                "common": [list(c) for c in sets], "task": sweeps.task_of(sets)}
-        earlier = sweeps.read(args.name) if (sweeps.SWEEPS / f"{args.name}.json").is_file() else None
-
-        def update(record: dict) -> list[Path]:  # the record on disk after every point
-            return sweeps.write(sweeps.with_metrics(sweeps.keep_earlier(record, earlier)))
-
-        try:
-            record = run_sweep(pts, job, address=args.address, retries=args.retries,
-                               pull_cache=not args.no_cache, meta=meta, rerun=args.rerun, on_update=update)
-        except KeyboardInterrupt:
-            print(f"error: interrupted; what finished is in {sweeps.SWEEPS / args.name}.json, and the same "
-                  "command goes on from there", file=sys.stderr)
-            sys.exit(130)
-        for path in update(record):
-            print(path)
-        print(sweeps.table(record))
-        failed = [p for p in record["points"] if p["status"] != "done"]
-        if failed:
-            print(f"error: {len(failed)} of {len(record['points'])} points failed: "
-                  + ", ".join(f"{p['name']} (log: {p.get('log_file')})" for p in failed), file=sys.stderr)
-            sys.exit(1)
+        run(args)
     except KtError as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
+
+
+def run(args: argparse.Namespace) -> None:
+    """`run`: the sweep's points on the cluster, its record and table written as points finish."""
+    sets = [sweeps.parse_setting(t) for t in args.set]
+    grid = [sweeps.parse_assignment(g, "--grid") for g in args.grid]
+    pts = sweeps.points(args.name, grid, args.seeds, sets, args.seed_key)
+    sweeps.check_keys(pts)
+    if args.cpus_per_point < 1 or args.gpus_per_point < 0 or args.retries < 0:
+        raise KtError("--cpus-per-point must be >= 1, --gpus-per-point and --retries >= 0")
+    job = Job(sweep=args.name, git_remote=_absolute(args.git_remote),
+              dvc_remote=_absolute(args.dvc_remote), targets=tuple(args.target),
+              cpus=args.cpus_per_point, gpus=args.gpus_per_point,
+              workdir=str(Path(args.workdir).resolve()) if args.workdir else None)
+    meta = {"grid": [[k, v] for k, v in grid], "seed_key": args.seed_key, "seeds": args.seeds,
+            "common": [list(c) for c in sets], "task": sweeps.task_of(sets)}
+    earlier = sweeps.read(args.name) if (sweeps.SWEEPS / f"{args.name}.json").is_file() else None
+
+    def update(record: dict) -> list[Path]:  # the record on disk after every point
+        return sweeps.write(sweeps.with_metrics(sweeps.keep_earlier(record, earlier)))
+
+    try:
+        record = run_sweep(pts, job, address=args.address, retries=args.retries,
+                           pull_cache=not args.no_cache, meta=meta, rerun=args.rerun, on_update=update)
+    except KeyboardInterrupt:
+        print(f"error: interrupted; what finished is in {sweeps.SWEEPS / args.name}.json, and the same "
+              "command goes on from there", file=sys.stderr)
+        sys.exit(130)
+    for path in update(record):
+        print(path)
+    print(sweeps.table(record))
+    failed = [p for p in record["points"] if p["status"] != "done"]
+    if failed:
+        print(f"error: {len(failed)} of {len(record['points'])} points failed: "
+              + ", ".join(f"{p['name']} (log: {p.get('log_file')})" for p in failed), file=sys.stderr)
+        sys.exit(1)
 
 
 if __name__ == "__main__":

@@ -1,14 +1,19 @@
-"""What the learners of Q (PQN, DQN) share around their updates: the result, the periodic
-checkpoint and the end of a run."""
+"""What the learners share around their updates: the restore of a checkpointed one, the loop of
+its units of work (PQN's updates, DQN's chunks) with its checkpoints and stop rule, the result and
+the end of a run."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import sys
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
+import numpy as np
+import torch
 from torch import nn
 
+from ktrl.checkpoint import saved_on_interrupt
 from ktrl.envs import Envs
 from ktrl.progress import LearningLog
 
@@ -43,6 +48,32 @@ class PeriodicSave:
         if self.log.seconds - self.last >= self.seconds or done == self.total:
             self.save()
             self.last = self.log.seconds
+
+
+def restore_learner(saved: dict[str, Any], parts: dict[str, Any], log: LearningLog, rng: np.random.Generator,
+                    gen: torch.Generator | None = None) -> None:
+    """A checkpointed learner as it was: each of `parts` (networks and optimisers, saved under
+    their names), its log and its random streams (`gen`: the torch one, where it has one)."""
+    for name, part in parts.items():
+        part.load_state_dict(saved[name])
+    log.restore(saved["log"])
+    rng.bit_generator.state = saved["rng"]
+    if gen is not None:
+        gen.set_state(saved["gen"])
+    print(f"resuming from checkpoint at step {log.steps}", file=sys.stderr)
+
+
+def run_units(units: Iterable[int], work: Callable[[int], None], stop: Stop, log: LearningLog,
+              net: nn.Module, saver: PeriodicSave, save: Callable[[], None]) -> None:
+    """`work(unit)` for each unit, `stop` asked before each (a checkpoint and the end where it is
+    reached), `saver` after each; a Ctrl-C checkpoints first (`saved_on_interrupt`)."""
+    with saved_on_interrupt(save):
+        for unit in units:
+            if stop.reached(log, net):
+                save()
+                break
+            work(unit)
+            saver.after(unit + 1)
 
 
 class Stop(Protocol):
