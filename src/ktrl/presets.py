@@ -8,8 +8,9 @@ through a seeded signed permutation of its state as the target, the linear gener
 Experiment 2) are the frame-wise ResNet recipe of docs/correspondence.md; `exp1-fw` is the same
 recipe at 400 updates; `affine-rot90`, `affine-zoom`, `affine-shift`, `intensity-invert` and
 `affint-rot90-invert-joint` the structured generators on Pong seen through those transforms
-(docs/structured.md); `breakout` Breakout as the source task, `breakout-rectangle` its
-constant-rectangle variant through the frame-wise ResNet recipe (docs/targets.md).
+(docs/structured.md); `breakout` Breakout as the source task, `breakout-green-lines` its
+green-lines variant, on which Q_S plays no better than random, through the frame-wise ResNet
+recipe (docs/targets.md).
 """
 
 from __future__ import annotations
@@ -61,11 +62,11 @@ PRESETS: dict[str, dict[str, Any]] = {
                                   "correspondence.generator": "affine+intensity"},
     # Breakout as the source task: its scores from ktrl.games (no early stop; 30 is learned).
     "breakout": {"env.game": "breakout"},
-    # Gamrian & Goldberg's constant-rectangle Breakout: a distractor no structured map removes.
-    "breakout-rectangle": {"env.game": "breakout", "target.transform": "constant_rectangle",
-                           "lambda_cyc": 1.0, "lambda_q": 1.0, "lambda_m": 1.0,
-                           "correspondence.generator": "resnet", "correspondence.steps": 400,
-                           **FRAMEWISE_RESNET, "correspondence.search_batch": 32},
+    # Gamrian & Goldberg's green-lines Breakout: distractors no structured map removes.
+    "breakout-green-lines": {"env.game": "breakout", "target.transform": "green_lines",
+                             "lambda_cyc": 1.0, "lambda_q": 1.0, "lambda_m": 1.0,
+                             "correspondence.generator": "resnet", "correspondence.steps": 400,
+                             **FRAMEWISE_RESNET, "correspondence.search_batch": 32},
     "cartpole": {
         # L_M weighs 100 to the GAN's 1: a 4-number state distribution has near-symmetries the
         # GAN cannot tell apart, and with lambda_m 10 one seed in four stuck in a wrong map.
