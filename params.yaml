@@ -104,14 +104,10 @@ correspondence:
   disc_layers: 3
   hidden: 64            # vector-state tasks only, as disc_hidden
   disc_hidden: 64
-  gan_mode: lsgan
   cycle_change_weight: 0.0  # > 0 weights L_cyc's moving pixels (ball, paddles) by 1 + this
-  q_loss: value         # value (the paper) | advantage | policy
-  q_temperature: 0.01   # softmax temperature of q_loss: policy
   feature_weight: 0.0   # > 0: L1 between Q_S's conv features of s and of G_T(G_S(s))
   cycle_quantize: false # true: the cycle passes through uint8 grey levels (straight-through)
   cycle_noise: 0.0      # std of noise added before that rounding
-  disc_noise: 0.0       # std of instance noise on the discriminators' inputs
   steps: 1200
   batch_size: 16
   lr: 0.0002

@@ -152,11 +152,8 @@ def test_a_saved_generator_comes_back_with_its_downsampling(tmp_path, kind, fram
 
 
 @pytest.mark.parametrize("options", [
-    {"q_loss": "advantage"},
-    {"q_loss": "policy", "q_temperature": 0.01},
     {"feature_weight": 1.0},
     {"cycle_quantize": True, "cycle_noise": 0.01},
-    {"disc_noise": 0.05},
     {"framewise": True},
 ])
 @pytest.mark.parametrize("bf16", [False, True])
@@ -165,9 +162,8 @@ def test_every_option_gives_finite_terms_and_leaves_q_s_and_f_s_frozen(options, 
     cfg = dataclasses.replace(cfg, bf16=bf16, **options)
     models = make_models(cfg, torch.device("cpu"), FRAMES, (4, 84, 84))
     opts = make_optimizers(models, cfg)
-    loss = LossSettings({"gan": 1.0, "cyc": 1.0, "q": 1.0, "m": 1.0, "f": cfg.feature_weight}, cfg.gan_mode,
-                        cfg.cycle_change_weight, cfg.q_loss, cfg.q_temperature, cfg.cycle_quantize,
-                        cfg.cycle_noise, cfg.disc_noise)
+    loss = LossSettings({"gan": 1.0, "cyc": 1.0, "q": 1.0, "m": 1.0, "f": cfg.feature_weight},
+                        cfg.cycle_change_weight, cfg.cycle_quantize, cfg.cycle_noise)
     q_before, f_before, g_before = _state(q_net), _state(f), _state(models.g_t)
     out = update(models, opts, pools, batch, q_net, f, loss, cfg, torch.Generator().manual_seed(0))
     assert all(np.isfinite(v) for v in out.values())

@@ -16,13 +16,8 @@ from ktrl.gan_losses import (
 
 def test_gan_loss_by_hand():
     logits = torch.tensor([[0.5, -1.0]])
-    torch.testing.assert_close(gan_loss(logits, True, "lsgan"), torch.tensor((0.25 + 4.0) / 2))
-    torch.testing.assert_close(gan_loss(logits, False, "lsgan"), torch.tensor((0.25 + 1.0) / 2))
-    sig = torch.sigmoid(logits)
-    expected = -(torch.log(sig[0, 0]) + torch.log(sig[0, 1])) / 2
-    torch.testing.assert_close(gan_loss(logits, True, "log"), expected)
-    expected_fake = -(torch.log(1 - sig[0, 0]) + torch.log(1 - sig[0, 1])) / 2
-    torch.testing.assert_close(gan_loss(logits, False, "log"), expected_fake)
+    torch.testing.assert_close(gan_loss(logits, True), torch.tensor((0.25 + 4.0) / 2))
+    torch.testing.assert_close(gan_loss(logits, False), torch.tensor((0.25 + 1.0) / 2))
 
 
 def test_cycle_loss_by_hand():
@@ -74,23 +69,10 @@ def _linear_q(weights):
     return lambda x: x @ w
 
 
-def test_advantage_q_loss_by_hand_ignores_the_state_value():
+def test_q_loss_counts_the_state_value_that_every_action_shares():
     q = _linear_q([[1.0, 0.0], [0.0, 1.0]])  # Q(x) = x
     real, rec = torch.tensor([[1.0, 3.0]]), torch.tensor([[11.0, 13.0]])  # same advantages, value +10
-    assert float(q_loss(q, real, rec, "advantage")) == 0.0
-    assert float(q_loss(q, real, rec, "value")) == 10.0
-    rec = torch.tensor([[2.0, 2.0]])  # advantages (0, 0) against (-1, 1): mean |diff| 1
-    torch.testing.assert_close(q_loss(q, real, rec, "advantage"), torch.tensor(1.0))
-
-
-def test_policy_q_loss_is_the_kl_of_the_softmax_policies():
-    q = _linear_q([[1.0, 0.0], [0.0, 1.0]])
-    real, rec = torch.tensor([[0.0, 0.02]]), torch.tensor([[0.01, 0.0]])
-    p = torch.softmax(real / 0.01, 1)[0]
-    r = torch.softmax(rec / 0.01, 1)[0]
-    expected = float((p * (p.log() - r.log())).sum())
-    assert abs(float(q_loss(q, real, rec, "policy", 0.01)) - expected) < 1e-6
-    assert float(q_loss(q, real, real, "policy", 0.01)) == 0.0
+    assert float(q_loss(q, real, rec)) == 10.0
 
 
 def test_feature_loss_by_hand():

@@ -83,3 +83,59 @@ def test_only_formats_know_which_formats_exist():
             assert reached <= {own}, (name, reached)
         else:
             assert reached == set(), (name, reached)
+
+
+# The layers of src/ktrl (docs/architecture.md), lowest first. A module imports from its own
+# layer and the layers below it; the formats build on plumbing and the kernel alone; a command (a
+# module run as `python -m ktrl.<name>`) sits above the library, which never imports one.
+PLUMBING = {"ktrl", "ktrl.errors", "ktrl.io", "ktrl.checkpoint", "ktrl.cli", "ktrl.config", "ktrl.imports",
+            "ktrl.modelio", "ktrl.images", "ktrl.tables", "ktrl.progress", "ktrl.runtime", "ktrl.resources",
+            "ktrl.unit_range", "ktrl.seeds"}
+KERNEL = {"ktrl.envs", "ktrl.play", "ktrl.env_model_fit"}  # the environments' protocol, play, F_S's fit
+COMMANDS = {"ktrl.benchmark", "ktrl.diagnose", "ktrl.identity_fit", "ktrl.movie", "ktrl.presets",
+            "ktrl.report", "ktrl.stage_times", "ktrl.sweep"}
+LAYERS = ("plumbing", "kernel", "formats", "method", "commands")
+
+
+def _layer(name: str) -> str:
+    if name in PLUMBING:
+        return "plumbing"
+    if name in KERNEL:
+        return "kernel"
+    if name == "ktrl.formats" or name.startswith("ktrl.formats."):
+        return "formats"
+    return "commands" if name in COMMANDS else "method"
+
+
+def test_each_layer_imports_only_from_its_own_and_the_layers_below():
+    mods = _modules(SRC)
+    upward = {}
+    for name, path in mods.items():
+        rank = LAYERS.index(_layer(name))
+        above = sorted(m for m in _imports(path)[0] if m in mods and LAYERS.index(_layer(m)) > rank)
+        if above:
+            upward[f"{name} ({_layer(name)})"] = [f"{m} ({_layer(m)})" for m in above]
+    assert upward == {}
+
+
+def test_the_commands_are_the_modules_run_as_programs():
+    """A module with a `__main__` block is a command, and every command has one."""
+    mains = {name for name, path in _modules(SRC).items() if 'if __name__ == "__main__":' in path.read_text()}
+    assert mains == COMMANDS
+
+
+def test_no_code_outside_the_formats_names_a_format():
+    """Outside formats/, what a state is gets asked of the registry's format (its declarations and
+    hooks), never decided by comparing a format's or a game id's spelling."""
+    names = {"frames", "vectors"}
+    files = {**_modules(SRC), **_modules(ROOT / "stages")}
+    found = {}
+    for name, path in files.items():
+        if name.startswith("ktrl.formats"):
+            continue
+        tree = ast.parse(path.read_text())
+        hits = sorted({n.value for n in ast.walk(tree) if isinstance(n, ast.Constant)
+                       and isinstance(n.value, str) and (n.value in names or n.value.startswith("-v"))})
+        if hits:
+            found[name] = hits
+    assert found == {}

@@ -194,20 +194,13 @@ class CorrespondenceConfig:
     disc_layers: int = field("PatchGAN strided layers (the paper: 3)", ge=1)
     hidden: int = field("hidden units of the MLP generator (vector states)", ge=1)
     disc_hidden: int = field("hidden units of the MLP discriminator (vector states)", ge=1)
-    gan_mode: Literal["lsgan", "log"] = field("lsgan as the authors' code, log as the paper")
     cycle_change_weight: float = field("extra weight of L_cyc at the pixels that move within a frame "
                                        "stack (0: the paper's unweighted L_cyc)", ge=0.0)
-    q_loss: Literal["value", "advantage", "policy"] = field(
-        "L_Q on Q values (the paper), on Q minus its mean over actions, or the KL between the softmax "
-        "policies of Q_S at a state and at its reconstruction")
-    q_temperature: float = field("temperature of the softmax policies of q_loss: policy", gt=0.0)
     feature_weight: float = field("weight of L_F, L1 between Q_S's convolution features of a source "
                                   "state and of its reconstruction (0: off, the paper)", ge=0.0)
     cycle_quantize: bool = field("round G_S's and G_T's outputs to uint8 grey levels (straight-through) "
                                  "before the other generator maps them back in L_cyc, L_Q and L_F")
     cycle_noise: float = field("std of Gaussian noise added to those outputs before the rounding", ge=0.0)
-    disc_noise: float = field("std of Gaussian instance noise on every discriminator input, real and "
-                              "fake (0: none)", ge=0.0)
     steps: int = field("generator updates (one discriminator update each)", ge=1)
     batch_size: int = field("transitions per memory per update", ge=1)
     lr: float = field("Adam learning rate of the networks", gt=0.0)

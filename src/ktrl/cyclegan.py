@@ -17,8 +17,6 @@ from torch import nn
 from ktrl.config import CorrespondenceConfig, Params
 from ktrl.formats.base import SearchedLayer, StateFormat
 from ktrl.gan_losses import (
-    GanMode,
-    QLossMode,
     cycle_loss,
     feature_loss,
     gan_loss,
@@ -108,27 +106,15 @@ class LossSettings:
     """Everything the loss terms take besides the networks and the batch."""
 
     weights: dict[str, float]  # gan (always 1), cyc, q, m (the paper's lambdas), f
-    gan_mode: GanMode = "lsgan"
     cycle_change_weight: float = 0.0
-    q_loss: QLossMode = "value"
-    q_temperature: float = 1.0
     cycle_quantize: bool = False
     cycle_noise: float = 0.0
-    disc_noise: float = 0.0
 
     @classmethod
     def of(cls, params: Params) -> LossSettings:
         c = params.correspondence
         return cls({"gan": 1.0, "cyc": params.lambda_cyc, "q": params.lambda_q, "m": params.lambda_m,
-                    "f": c.feature_weight}, c.gan_mode, c.cycle_change_weight, c.q_loss, c.q_temperature,
-                   c.cycle_quantize, c.cycle_noise, c.disc_noise)
-
-
-def instance_noise(x: torch.Tensor, std: float, noise: torch.Generator | None) -> torch.Tensor:
-    """A discriminator's input with Gaussian noise of `std` added (real and fake alike)."""
-    if std == 0.0:
-        return x
-    return x.float() + std * torch.randn(x.shape, generator=noise, device=x.device)
+                    "f": c.feature_weight}, c.cycle_change_weight, c.cycle_quantize, c.cycle_noise)
 
 
 def generator_terms(models: Models, batch: Batch, q: PreciseQ, env_model: nn.Module,
@@ -143,12 +129,10 @@ def generator_terms(models: Models, batch: Batch, q: PreciseQ, env_model: nn.Mod
     else:
         back_t, back_s = fake_t, fake_s
     rec_s, rec_t = models.g_t(back_t), models.g_s(back_s)
-    std = loss.disc_noise
     terms = {
-        "gan": (gan_loss(models.d_s(instance_noise(fake_s, std, noise)), True, loss.gan_mode)
-                + gan_loss(models.d_t(instance_noise(fake_t, std, noise)), True, loss.gan_mode)),
+        "gan": gan_loss(models.d_s(fake_s), True) + gan_loss(models.d_t(fake_t), True),
         "cyc": cycle_loss(real_s, rec_s, real_t, rec_t, loss.cycle_change_weight),
-        "q": q_loss(q, real_s, rec_s, loss.q_loss, loss.q_temperature),
+        "q": q_loss(q, real_s, rec_s),
         "m": model_loss(env_model, fake_s, batch.action_t, models.g_t(batch.next_t)),
         # Q_S's features cost two more passes through its convolutions: only when weighed.
         "f": feature_loss(q.features, real_s, rec_s) if loss.weights.get("f", 0.0) > 0.0 else torch.zeros(()),
@@ -156,11 +140,9 @@ def generator_terms(models: Models, batch: Batch, q: PreciseQ, env_model: nn.Mod
     return terms, {"fake_s": fake_s, "fake_t": fake_t}
 
 
-def discriminator_loss(d: nn.Module, real: torch.Tensor, fake: torch.Tensor, gan_mode: str,
-                       noise_std: float = 0.0, noise: torch.Generator | None = None) -> torch.Tensor:
+def discriminator_loss(d: nn.Module, real: torch.Tensor, fake: torch.Tensor) -> torch.Tensor:
     """0.5 (L(D(real), real) + L(D(fake), fake)), fakes detached from their generator."""
-    return 0.5 * (gan_loss(d(instance_noise(real, noise_std, noise)), True, gan_mode)
-                  + gan_loss(d(instance_noise(fake.detach(), noise_std, noise)), False, gan_mode))
+    return 0.5 * (gan_loss(d(real), True) + gan_loss(d(fake.detach()), False))
 
 
 def update(models: Models, opts: tuple[torch.optim.Optimizer, ...], pools: tuple[ImagePool, ImagePool],
@@ -180,9 +162,8 @@ def update(models: Models, opts: tuple[torch.optim.Optimizer, ...], pools: tuple
         d.requires_grad_(True)
     with bf16_autocast(batch.real_s.device, cfg.bf16):
         fake_s, fake_t = pools[0].query(fakes["fake_s"]), pools[1].query(fakes["fake_t"])
-        std = loss.disc_noise
-        loss_d = (discriminator_loss(models.d_s, batch.real_s, fake_s, loss.gan_mode, std, noise)
-                  + discriminator_loss(models.d_t, batch.real_t, fake_t, loss.gan_mode, std, noise)).float()
+        loss_d = (discriminator_loss(models.d_s, batch.real_s, fake_s)
+                  + discriminator_loss(models.d_t, batch.real_t, fake_t)).float()
     opt_d.zero_grad(set_to_none=True)
     loss_d.backward()
     opt_d.step()

@@ -4,6 +4,8 @@
     source.stop_gate    the mean of its last 20 learning games from which that is tried
     finetune.threshold  the mean of the last 20 games that counts as having learned the target
 
+and the score axis of the report's figures of the game (None: matplotlib's own).
+
 Pong's scores run from -21 to 21: 18 is a near-certain win, -5 (16 points or more against the
 opponent's 21) a game learned. Breakout has no score that every seed reaches in the source's budget,
 so its source learns for the whole budget; 30 counts as learned (clearing the first rows of bricks
@@ -23,13 +25,20 @@ class GameScores(NamedTuple):
     stop_score: float | None  # None: the source learns for its whole budget
     stop_gate: float | None
     threshold: float
+    axis: tuple[float, float] | None
 
 
 GAMES: dict[str, GameScores] = {
-    "pong": GameScores(18.0, 18.0, -5.0),
-    "breakout": GameScores(None, None, 30.0),
-    "CartPole-v1": GameScores(None, None, 475.0),
+    "pong": GameScores(18.0, 18.0, -5.0, (-21.5, 21.5)),
+    "breakout": GameScores(None, None, 30.0, None),
+    "CartPole-v1": GameScores(None, None, 475.0, (0.0, 520.0)),
 }
+
+
+def score_axis(game: str) -> tuple[float, float] | None:
+    """The score axis of a figure of `game` (None: of a game not in GAMES, or none of its own)."""
+    scores = GAMES.get(game)
+    return None if scores is None else scores.axis
 
 
 def with_game_scores(params: Params, where: str = "params.yaml: ") -> Params:

@@ -10,25 +10,16 @@ order 1 is resolved only to 0.004-0.008, and an error below half of that would h
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Literal
 
 import torch
 import torch.nn.functional as F
 
-GanMode = Literal["lsgan", "log"]
-QLossMode = Literal["value", "advantage", "policy"]
 
-
-def gan_loss(logits: torch.Tensor, real: bool, mode: GanMode) -> torch.Tensor:
-    """Discriminator loss against an all-real or all-fake label, broadcast over every patch.
-
-    lsgan: mean (D(x) - y)^2 with y in {1, 0} (the authors' code); log: binary cross-entropy on
-    logits, -mean[y log sigmoid(D) + (1 - y) log(1 - sigmoid(D))] (the paper's formula).
-    """
-    target = torch.full_like(logits, 1.0 if real else 0.0)
-    if mode == "lsgan":
-        return F.mse_loss(logits, target)
-    return F.binary_cross_entropy_with_logits(logits, target)
+def gan_loss(logits: torch.Tensor, real: bool) -> torch.Tensor:
+    """The least-squares GAN loss against an all-real or all-fake label, broadcast over every
+    patch: mean (D(x) - y)^2, y in {1, 0}. The authors' code uses it; the paper writes the log
+    loss, which no run here needed."""
+    return F.mse_loss(logits, torch.full_like(logits, 1.0 if real else 0.0))
 
 
 def motion_weights(x: torch.Tensor, change_weight: float, threshold: float = 0.02) -> torch.Tensor:
@@ -57,23 +48,11 @@ def cycle_loss(real_s: torch.Tensor, rec_s: torch.Tensor, real_t: torch.Tensor,
 
 
 def q_loss(q_net: Callable[[torch.Tensor], torch.Tensor], real_s: torch.Tensor,
-           rec_s: torch.Tensor, mode: QLossMode = "value", temperature: float = 1.0) -> torch.Tensor:
-    """The Q-loss between Q_S at a source state and at its reconstruction; Q_S(s) is a fixed target.
-
-    value (the paper):  E_{s in M_S, all a} |Q_S(G_T(G_S(s)), a) - Q_S(s, a)|
-    advantage:          the same on A(s, a) = Q_S(s, a) - mean_a' Q_S(s, a'): the state's value,
-                        which no action changes and which dominates Q in Pong, drops out
-    policy:             E_s KL(pi(s) || pi(rec)), pi = softmax(Q_S / temperature) over actions
-    """
+           rec_s: torch.Tensor) -> torch.Tensor:
+    """L_Q = E_{s in M_S, all a} |Q_S(G_T(G_S(s)), a) - Q_S(s, a)|; Q_S(s) is a fixed target."""
     with torch.no_grad():
         q_real = q_net(real_s).float()
-    q_rec = q_net(rec_s).float()
-    if mode == "value":
-        return (q_rec - q_real).abs().mean()
-    if mode == "advantage":
-        return ((q_rec - q_rec.mean(1, keepdim=True)) - (q_real - q_real.mean(1, keepdim=True))).abs().mean()
-    log_p, log_r = F.log_softmax(q_real / temperature, 1), F.log_softmax(q_rec / temperature, 1)
-    return (log_p.exp() * (log_p - log_r)).sum(1).mean()
+    return (q_net(rec_s).float() - q_real).abs().mean()
 
 
 def feature_loss(features: Callable[[torch.Tensor], torch.Tensor], real_s: torch.Tensor,

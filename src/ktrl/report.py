@@ -28,9 +28,9 @@ from typing import Any
 
 from ktrl.errors import KtError
 from ktrl.io import atomic_path
-from ktrl.report_collect import METRICS, collect_experiments, load_rows
+from ktrl.report_collect import METRICS, collect_experiments, load_rows, of_default_game
 from ktrl.report_figures import render_figures, source_runs_figure
-from ktrl.report_tables import ablation_table, finetune_table, is_vector, results_table, source_table
+from ktrl.report_tables import ablation_table, finetune_table, results_table, source_table
 from ktrl.sweeps import SWEEPS
 from ktrl.sweeps import table as sweep_table
 
@@ -61,7 +61,7 @@ def _tables(rows: list[dict[str, Any]]) -> str:
     vector-state experiment that has its own."""
     table = results_table(rows) + "\n\n" + finetune_table()
     for r in rows:
-        if is_vector(r["params"]) and r.get("finetune"):
+        if not of_default_game(r["params"]) and r.get("finetune"):
             table += "\n\n" + finetune_table(r["finetune"], f"{r['params'].get('env.game')} through a "
                                                            f"{r['params'].get('target.transform')} "
                                                            f"(experiment {r['name']})")

@@ -172,12 +172,27 @@ def collect_experiments(root: Path = Path("."), rev: str | None = None, out: Pat
     return collected
 
 
+def default_params() -> dict[str, Any]:
+    """params.yaml, flat: the value of every key an experiment's record leaves out (it records only
+    the keys it changed)."""
+    return _flat(yaml.safe_load(Path("params.yaml").read_text()))
+
+
+def game_of(params: dict[str, Any]) -> str:
+    """A run's env.game: its own, else params.yaml's."""
+    return str(params.get("env.game") or default_params()["env.game"])
+
+
+def of_default_game(params: dict[str, Any]) -> bool:
+    """Whether a run plays params.yaml's game: such runs share the report's figures and tables;
+    a run of another game gets its own."""
+    return game_of(params) == default_params()["env.game"]
+
+
 def load_rows() -> list[dict[str, Any]]:
     """The default run (from metrics/ and params.yaml) and every collected experiment."""
-    import yaml
-
     rows = []
-    params = _flat(yaml.safe_load(Path("params.yaml").read_text()))
+    params = default_params()
     corr, ev = (json.loads(p.read_text()) if p.is_file() else None
                 for p in (METRICS / "correspondence.json", METRICS / "evaluate.json"))
     source = METRICS / "source.json"

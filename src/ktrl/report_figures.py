@@ -11,9 +11,10 @@ import yaml
 
 from ktrl.config import TargetConfig
 from ktrl.formats.registry import game_format
+from ktrl.games import score_axis
 from ktrl.io import atomic_path
-from ktrl.report_collect import ARMS, FIGURES, METRICS, read_csv
-from ktrl.report_tables import is_vector, run_label
+from ktrl.report_collect import ARMS, FIGURES, METRICS, default_params, game_of, of_default_game, read_csv
+from ktrl.report_tables import run_label
 from ktrl.tables import cell
 
 
@@ -48,25 +49,29 @@ def _finetune_figure(plt, arms: dict[str, list[dict[str, float]]], ylim: tuple[f
 
 
 def render_figures(rows: list[dict[str, Any]]) -> list[Path]:
+    """The default run's fine-tuning curves and one figure of the evaluation curves of every run
+    of params.yaml's game; a run of another game its own of each."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     out = []
+    own_range = score_axis(default_params()["env.game"])
     arms = {arm: read_csv(METRICS / f"plots/finetune_{arm}.csv") for arm, _, _ in ARMS}
     if any(arms.values()):
         summary_path = METRICS / "finetune.json"
         summary = json.loads(summary_path.read_text()) if summary_path.is_file() else None
-        out.append(_finetune_figure(plt, arms, (-21.5, 21.5), "Learning rotated Pong", "finetune_curves.png",
+        out.append(_finetune_figure(plt, arms, own_range, "Learning rotated Pong", "finetune_curves.png",
                                     summary))
-    frame_rows = [r for r in rows if not is_vector(r["params"])]
-    vector_rows = [r for r in rows if is_vector(r["params"])]
-    for r in vector_rows:
+    own_rows = [r for r in rows if of_default_game(r["params"])]
+    other_rows = [r for r in rows if not of_default_game(r["params"])]
+    for r in other_rows:
+        ylim = score_axis(game_of(r["params"]))
         curves = {arm: [{k: float(v) for k, v in p.items()} for p in pts]
                   for arm, pts in (r.get("finetune_curves") or {}).items()}
         if any(curves.values()):
-            out.append(_finetune_figure(plt, curves, (0, 520), f"{r['name']}: learning "
+            out.append(_finetune_figure(plt, curves, ylim, f"{r['name']}: learning "
                                         f"{r['params'].get('env.game')} through a "
                                         f"{r['params'].get('target.transform')}",
                                         f"{r['name']}_finetune_curves.png", r.get("finetune")))
@@ -75,32 +80,32 @@ def render_figures(rows: list[dict[str, Any]]) -> list[Path]:
             fig, ax = plt.subplots(figsize=(7, 3.5))
             ax.plot([p["step"] for p in pts], [p["eval_reward"] for p in pts], marker="o", color="tab:green")
             ax.set(xlabel="correspondence updates", ylabel="mean return of Q_S(G_T(s))",
-                   ylim=(0, 520), title=f"{r['name']}: {r['params'].get('env.game')} through a "
+                   ylim=ylim, title=f"{r['name']}: {r['params'].get('env.game')} through a "
                                         f"{r['params'].get('target.transform')} of its state, "
                                         f"{r['params'].get('correspondence.generator')} G_T")
             ax.grid(alpha=0.3)
             out.append(_save(fig, f"{r['name']}_correspondence_eval.png"))
             plt.close(fig)
-    if frame_rows:
+    if own_rows:
         fig, ax = plt.subplots(figsize=(7, 4))
-        for r in frame_rows:
+        for r in own_rows:
             pts = [{k: float(v) for k, v in p.items()} for p in r.get("eval_curve") or []]
             if pts:
                 ax.plot([p["step"] for p in pts], [p["eval_reward"] for p in pts], marker="o",
                         label=f"{r['name']}: {r['params'].get('target.transform')}, {run_label(r['params'])}")
         ax.set(xlabel="correspondence updates", ylabel="mean score of Q_S(G_T(s)), 5 games",
-               ylim=(-21.5, 21.5), title="Playing the target task through the learned correspondence")
+               ylim=own_range, title="Playing the target task through the learned correspondence")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="best")
         out.append(_save(fig, "correspondence_eval.png"))
         plt.close(fig)
-    out += structured_figures(plt, frame_rows)
+    out += structured_figures(plt, own_rows)
     source = read_csv(METRICS / "plots/source_curve.csv")
     if source:
         fig, ax = plt.subplots(figsize=(7, 3.5))
         ax.plot([p["step"] / 1e6 for p in source], [p["reward"] for p in source], color="tab:blue")
         ax.set(xlabel="agent steps (millions)", ylabel="mean score of the last 20 games",
-               ylim=(-21.5, 21.5), title="train_source: Q_S learning Pong")
+               ylim=own_range, title=f"train_source: Q_S learning {default_params()['env.game']}")
         ax.grid(alpha=0.3)
         out.append(_save(fig, "source_curve.png"))
         plt.close(fig)
@@ -108,29 +113,32 @@ def render_figures(rows: list[dict[str, Any]]) -> list[Path]:
 
 
 def source_runs_figure(rows: list[dict[str, Any]]) -> list[Path]:
-    """The learning curves of every run that learnt its own Q_S, in one figure (none if fewer
-    than two such runs)."""
+    """The learning curves of every run that learnt its own Q_S: one figure per game,
+    source_runs.png for params.yaml's, source_runs_<game>.png for another."""
     runs = [r for r in rows if r.get("source_ran") and r.get("source_curve")]
-    if len(runs) < 2:
+    if not runs:
         return []
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for r in runs:
-        pts = [{k: float(v) for k, v in p.items()} for p in r["source_curve"]]
-        m = r.get("source") or {}
-        label = f"{r['name']}: eval {cell(m.get('eval_mean_reward'))}, {cell(m.get('train_seconds'), 0)} s"
-        ax.plot([p["step"] / 1e6 for p in pts], [p["reward"] for p in pts], label=label)
-    ax.set(xlabel="agent steps (millions)", ylabel="mean score of the last 20 games", ylim=(-21.5, 21.5),
-           title="train_source: every run that learnt its own Q_S")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="upper left")
-    path = _save(fig, "source_runs.png")
-    plt.close(fig)
-    return [path]
+    own, out = default_params()["env.game"], []
+    for game in sorted({game_of(r["params"]) for r in runs}, key=lambda g: (g != own, g)):
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for r in (r for r in runs if game_of(r["params"]) == game):
+            pts = [{k: float(v) for k, v in p.items()} for p in r["source_curve"]]
+            m = r.get("source") or {}
+            label = (f"{r['name']}: eval {cell(m.get('eval_mean_reward'))}, "
+                     f"{cell(m.get('train_seconds'), 0)} s")
+            ax.plot([p["step"] / 1e6 for p in pts], [p["reward"] for p in pts], label=label)
+        ax.set(xlabel="agent steps (millions)", ylabel="mean score of the last 20 games",
+               ylim=score_axis(game), title=f"train_source: every run that learnt its own Q_S of {game}")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="upper left")
+        out.append(_save(fig, "source_runs.png" if game == own else f"source_runs_{_file_name(game)}.png"))
+        plt.close(fig)
+    return out
 
 
 def structured_figures(plt, rows: list[dict[str, Any]]) -> list[Path]:
@@ -144,7 +152,7 @@ def structured_figures(plt, rows: list[dict[str, Any]]) -> list[Path]:
         p = r["params"]
         values = {**base, **{k.split(".", 1)[1]: v for k, v in p.items() if k.startswith("target.")}}
         target = TargetConfig(**{**values, "shift": tuple(values["shift"])})
-        fmt = game_format(str(p.get("env.game") or "pong"))
+        fmt = game_format(game_of(p))
         fig = fmt.mapping_figure(plt, r.get("correspondence") or {}, target,
                                  f"{r['name']}: {p.get('correspondence.generator')} G_T on "
                                  f"{p.get('target.transform')} Pong")

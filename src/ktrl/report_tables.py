@@ -5,11 +5,10 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from ktrl.errors import KtError
-from ktrl.formats.registry import game_format
-from ktrl.report_collect import METRICS, PARAM_KEYS
+from ktrl.report_collect import METRICS, PARAM_KEYS, game_of, of_default_game
 from ktrl.tables import cell, markdown
 
+PAPER_GAME = "pong"  # every experiment of the paper plays Pong
 PAPER_GENERATORS = ("rotation", "resnet", "resnet_rotation", None)  # None: an older snapshot
 # The paper's figures, read off by DESIGN.md: best reward of Q_S(G_T(s)) on the target.
 PAPER = {
@@ -22,14 +21,6 @@ PAPER = {
     ("rot90", "ResNet, lambda_m 10"): "peaks near -15.6",
     ("rot90", "ResNet, lambda_m 1, lambda_cyc 1"): "peaks near -15.6",
 }
-
-
-def is_vector(params: dict[str, Any]) -> bool:
-    """Whether a run's game has vector states, as the registry says (pong where none is named)."""
-    try:
-        return game_format(str(params.get("env.game") or "pong")).name == "vectors"
-    except KtError:  # a game of no format here: not a vector-state run this report can draw
-        return False
 
 
 def run_label(params: dict[str, Any]) -> str:
@@ -57,11 +48,11 @@ def results_table(rows: list[dict[str, Any]]) -> str:
         label = run_label(p)
         transfer = (f"{cell(e.get('transfer_mean_reward'))} ± {cell(e.get('transfer_ci95'))}"
                     if e else "–")
-        paper = ("– (the paper shows Atari only)" if is_vector(p)
+        paper = ("– (the paper shows Pong only)" if game_of(p) != PAPER_GAME
                  else "– (not in the paper)" if p.get("correspondence.generator") not in PAPER_GENERATORS
                  else PAPER.get((str(p.get("target.transform")), label), "–"))
         cells.append([
-            r["name"], str(p.get("env.game") or "pong"), str(p.get("target.transform")),
+            r["name"], game_of(p), str(p.get("target.transform")),
             str(p.get("correspondence.generator")),
             f"{cell(p.get('lambda_cyc'), 0)}, {cell(p.get('lambda_q'), 0)}, {cell(p.get('lambda_m'), 0)}",
             cell(c.get("best_eval_reward")), cell(c.get("best_step")), cell(c.get("angle_degrees")),
@@ -102,7 +93,7 @@ def ablation_table(rows: list[dict[str, Any]]) -> str:
     cells = []
     for r in rows:
         p, c, e = r["params"], r.get("correspondence") or {}, r.get("evaluate") or {}
-        if is_vector(p) or r["name"].startswith("default"):
+        if not of_default_game(p) or r["name"].startswith("default"):
             continue
         others = ", ".join(_option(k, v) for k, v in sorted(p.items())
                            if k not in PARAM_KEYS and v is not None)

@@ -20,6 +20,7 @@ from torch import nn
 from ktrl.checkpoint import Checkpointer
 from ktrl.config import CorrespondenceConfig, EnvConfig, EnvModelConfig, Params, SourceConfig, TargetConfig
 from ktrl.envs import Envs
+from ktrl.errors import KtError
 from ktrl.play import Transitions
 from ktrl.unit_range import to_unit
 
@@ -170,6 +171,11 @@ class StateFormat(ABC):
     def fp32_output(self, env_model: nn.Module) -> nn.Module:
         """F_S with its output layer in fp32 under bf16 autocast, where that differs."""
         return env_model
+
+    def undo_target(self, states: np.ndarray, transform: str) -> np.ndarray:
+        """Target states with the target transform undone exactly (a perfect G_T, for a diagnosis
+        only); a one-line error where the format knows no exact inverse of `transform`."""
+        raise KtError(f"target.transform: {self.kind_words} know no exact inverse of {transform!r}")
 
     def stream_map(self, g_t: nn.Module, device: torch.device) -> Callable[[np.ndarray], torch.Tensor]:
         """obs -> G_T(obs) for consecutive steps of the same environments (one call per step)."""

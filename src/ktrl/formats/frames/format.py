@@ -24,7 +24,13 @@ from ktrl.formats.frames.generators import (
     structured_alone,
 )
 from ktrl.formats.frames.networks import QNetwork
-from ktrl.formats.frames.transforms import TRANSFORMS, FrameTransform, unknown_part
+from ktrl.formats.frames.transforms import (
+    TRANSFORMS,
+    FrameTransform,
+    apply_transform,
+    inverse_transform,
+    unknown_part,
+)
 from ktrl.images import frames_grid
 from ktrl.unit_range import to_unit
 
@@ -94,6 +100,9 @@ class Frames(StateFormat):
 
     def fp32_output(self, env_model):
         return set_fp32_output(env_model)
+
+    def undo_target(self, states, transform):
+        return apply_transform(states, inverse_transform(transform))
 
     def stream_map(self, g_t, device):
         """A generator that maps each frame alone maps only the newest frame of each step's stack

@@ -1,7 +1,7 @@
 """Diagnosis of the correspondence learner on trained Q_S, F_S and memories (frame tasks): what each
 loss term pushes, what a discriminator can tell apart, and what L_Q can resolve.
 
-    python -m ktrl.formats.frames.diagnose [--params params.yaml] [--disc-steps 300]
+    python -m ktrl.diagnose [--params params.yaml] [--disc-steps 300]
 
 It prints three things, at the params' correspondence settings:
 1. the gradient norm on G_T's weights of each weighted loss term at the start of learning (after
@@ -31,10 +31,7 @@ from torch import nn
 from ktrl.cli import run_stage, stage_parser
 from ktrl.config import Params
 from ktrl.cyclegan import LossSettings, discriminator_loss, generator_terms, make_models, sample_batch
-from ktrl.errors import KtError
-from ktrl.formats.frames.format import FRAMES
-from ktrl.formats.frames.generators import set_fp32_output
-from ktrl.formats.frames.transforms import apply_transform, inverse_transform
+from ktrl.formats.base import StateFormat
 from ktrl.formats.registry import load_env_model, load_qnetwork, state_format
 from ktrl.memory import read_memory
 from ktrl.params import load_params
@@ -45,16 +42,17 @@ from ktrl.start_search import search_start
 from ktrl.unit_range import to_unit
 
 
-def term_gradients(params: Params, q_net: nn.Module, env_model: nn.Module, mem_s: Transitions,
-                   mem_t: Transitions, batches: int, rng: np.random.Generator) -> dict[str, float]:
+def term_gradients(params: Params, fmt: StateFormat, q_net: nn.Module, env_model: nn.Module,
+                   mem_s: Transitions, mem_t: Transitions, batches: int,
+                   rng: np.random.Generator) -> dict[str, float]:
     """Gradient norm on G_T's weights of each weighted term (weight times term), at a fresh start,
     averaged over `batches` batches; 'q_bf16_head' is L_Q with Q_S's head left in bf16."""
     cfg = params.correspondence
     device = torch.device("cpu")
     loss = LossSettings.of(params)
-    models = make_models(cfg, device, FRAMES, mem_t.obs.shape[1:])
+    models = make_models(cfg, device, fmt, mem_t.obs.shape[1:])
     q = PreciseQ(q_net)
-    search_start(models, FRAMES, sample_batch(mem_s, mem_t, cfg.search_batch, rng, device), q, env_model,
+    search_start(models, fmt, sample_batch(mem_s, mem_t, cfg.search_batch, rng, device), q, env_model,
                  loss, cfg.angle_candidates, rng)
     params_g = [p for p in models.g_t.parameters()]
     sums: dict[str, float] = {}
@@ -95,7 +93,7 @@ def discriminator_separation(make_d: Callable[[], nn.Module], real: torch.Tensor
     for _ in range(steps):
         i, j = rng.integers(0, half_r, batch_size), rng.integers(0, half_f, batch_size)
         with bf16_autocast(real.device, bf16):
-            loss = discriminator_loss(d, real[i], fake[j], "lsgan").float()
+            loss = discriminator_loss(d, real[i], fake[j]).float()
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -141,34 +139,33 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--states", type=int, default=2000, help="states of each memory used in part 2")
     args = parser.parse_args(argv)
     params = load_params(args.params)
-    if state_format(params.env) is not FRAMES:
-        raise KtError(f"env.game: the diagnosis is for frame tasks, not {params.env.game!r}")
+    fmt = state_format(params.env)
     rng = seed_everything(params.seed).numpy
     q_net, _ = load_qnetwork(args.q_source, "cpu")
     q_net.requires_grad_(False)
-    env_model = set_fp32_output(load_env_model(args.env_model, "cpu").requires_grad_(False))
-    mem_s, _ = read_memory(args.source_memory, expect={"role": "source", "state_format": "frames"})
-    mem_t, attrs_t = read_memory(args.target_memory, expect={"role": "target", "state_format": "frames"})
+    env_model = fmt.fp32_output(load_env_model(args.env_model, "cpu").requires_grad_(False))
+    mem_s, _ = read_memory(args.source_memory, expect={"role": "source", "state_format": fmt.name})
+    mem_t, attrs_t = read_memory(args.target_memory, expect={"role": "target", "state_format": fmt.name})
+    fmt.undo_target(mem_t.obs[:1], attrs_t["transform"])  # refused before any work where none is exact
     c = params.correspondence
     print(f"generator {c.generator} {c.filters}x{c.blocks}, downsampling {c.downsampling}, framewise "
           f"{c.framewise}, bf16 {c.bf16}; lambdas cyc {params.lambda_cyc}, q {params.lambda_q}, m "
-          f"{params.lambda_m}, f {c.feature_weight}; q_loss {c.q_loss}; target {attrs_t['transform']}")
+          f"{params.lambda_m}, f {c.feature_weight}; target {attrs_t['transform']}")
 
     print(f"1. gradient norm on G_T of each weighted term (mean of {args.batches} batches of {c.batch_size})")
-    grads = term_gradients(params, q_net, env_model, mem_s, mem_t, args.batches, rng)
+    grads = term_gradients(params, fmt, q_net, env_model, mem_s, mem_t, args.batches, rng)
     for k, v in grads.items():
         print(f"   {k:12s} {v:.4g}")
 
     n = min(args.states, len(mem_s.action) // 2, len(mem_t.action))
     order = rng.permutation(len(mem_s.action))
     real, other = (to_unit(torch.from_numpy(mem_s.obs[np.sort(order[k * n:(k + 1) * n])])) for k in (0, 1))
-    undone = apply_transform(mem_t.obs[rng.permutation(len(mem_t.action))[:n]],
-                             inverse_transform(attrs_t["transform"]))
+    undone = fmt.undo_target(mem_t.obs[rng.permutation(len(mem_t.action))[:n]], attrs_t["transform"])
     perfect = to_unit(torch.from_numpy(undone))
-    dtype = output_dtype(make_models(c, torch.device("cpu"), FRAMES, perfect.shape[1:]).g_t, perfect, c.bf16)
+    dtype = output_dtype(make_models(c, torch.device("cpu"), fmt, perfect.shape[1:]).g_t, perfect, c.bf16)
 
     def make_d() -> nn.Module:
-        return FRAMES.discriminator(c, (4, 84, 84))
+        return fmt.discriminator(c, tuple(perfect.shape[1:]))
 
     print(f"2. a fresh discriminator, {args.disc_steps} steps, held out: LSGAN loss, patch accuracy "
           f"(chance 0.5; lsgan loss 0.25)")

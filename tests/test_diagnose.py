@@ -7,7 +7,7 @@ import numpy as np
 import torch
 from conftest import run
 
-from ktrl.formats.frames.diagnose import discriminator_separation, q_gaps
+from ktrl.diagnose import discriminator_separation, q_gaps
 from ktrl.formats.frames.generators import PatchDiscriminator
 from ktrl.formats.frames.networks import QNetwork
 
@@ -42,7 +42,7 @@ def test_q_gaps_by_hand():
 
 def test_the_diagnosis_prints_its_three_parts_on_a_tiny_pipeline(repo: Path):
     run(["dvc", "repro", "train_env_model", "collect_target_memory"], repo)
-    out = run([sys.executable, "-m", "ktrl.formats.frames.diagnose", "--disc-steps", "3", "--batches", "1",
+    out = run([sys.executable, "-m", "ktrl.diagnose", "--disc-steps", "3", "--batches", "1",
                "--states", "20"], repo)
     text = out.stdout
     for line in ("1. gradient norm", "   gan", "   q_bf16_head", "(a) M_T undone", "(d) other states of M_S",

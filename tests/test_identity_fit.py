@@ -7,8 +7,8 @@ from conftest import tiny_params
 
 from ktrl.config import Params, parse
 from ktrl.errors import KtError
-from ktrl.formats.frames.identity_fit import identity_fit
 from ktrl.formats.frames.networks import QNetwork
+from ktrl.identity_fit import identity_fit
 from ktrl.play import Transitions
 from ktrl.runtime import seed_everything
 

@@ -7,7 +7,7 @@ the identity, then lets argmax_a Q_S(G(s), a) play the target task. A score near
 the network is able to draw the ball where Q_S needs it, so a failed Experiment 1 is the
 objective's, not the network's.
 
-    python -m ktrl.formats.frames.identity_fit --params P --memory M --updates 1200 --evals 3
+    python -m ktrl.identity_fit --params P --memory M --updates 1200 --evals 3
 """
 
 from __future__ import annotations
@@ -22,8 +22,6 @@ from ktrl.cli import run_stage, stage_parser
 from ktrl.config import Params
 from ktrl.correspondence import TargetTask, evaluate_transfer
 from ktrl.errors import KtError
-from ktrl.formats.frames.format import FRAMES
-from ktrl.formats.frames.generators import build_generator
 from ktrl.formats.registry import load_qnetwork, state_format
 from ktrl.gan_losses import motion_weights
 from ktrl.memory import read_memory
@@ -46,13 +44,14 @@ def identity_fit(params: Params, q_net: torch.nn.Module, mem: Transitions, rng: 
                  updates: int, evals: int, games: int, lr: float = 0.001) -> list[FitPoint]:
     """Fit G(s) = s for `updates` steps (batches drawn from `rng`, G's weights from torch's global
     generator); play `games` games at `evals` evenly spaced points."""
-    if state_format(params.env) is not FRAMES:
-        raise KtError(f"env.game: identity_fit is for frame tasks, not {params.env.game!r}")
+    fmt = state_format(params.env)
+    if not fmt.pictured:
+        raise KtError(f"env.game: identity_fit is for tasks whose states are pictures, "
+                      f"not {params.env.game!r}")
     if params.target.transform != "identity":
         raise KtError(f"target.transform: identity_fit needs identity, not {params.target.transform!r}")
     cfg = params.correspondence
-    g = build_generator(cfg.generator, cfg.filters, cfg.blocks, downsampling=cfg.downsampling,
-                        framewise=cfg.framewise)
+    g = fmt.generator(cfg, mem.obs.shape[1:])
     opt = torch.optim.Adam(g.parameters(), lr, betas=(cfg.beta1, cfg.beta2))
     every = max(1, updates // max(1, evals))
     points, start = [], time.perf_counter()
