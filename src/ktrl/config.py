@@ -69,8 +69,8 @@ class PQNConfig:
     channels_last: bool = field("frames: the Q-network's weights and inputs in channels-last memory "
                                 "layout (the same arithmetic; a faster convolution backward on CPUs)")
     overlap: bool = field("act for one half of the environments while the other half steps in its "
-                          "emulator threads (bit-identical runs on the CPUs measured; pays only where "
-                          "cores are left idle, docs/source-agent.md)")
+                          "emulator threads (the same run; pays only where cores are left idle, "
+                          "docs/source-agent.md)")
 
 
 @dataclasses.dataclass(frozen=True)

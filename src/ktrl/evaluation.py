@@ -11,6 +11,7 @@ transferred". Every policy plays the same games (the same seeds), with the same 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 from typing import Any
@@ -83,6 +84,28 @@ def evaluate_policies(params: Params, q_net: nn.Module, g_t: nn.Module, device: 
             progress.close()
             if ckpt is not None:
                 ckpt.save(scores)
+    return scores
+
+
+def zero_shot(params: Params, q_net: nn.Module, device: torch.device, seed: int,
+              transforms: list[str]) -> dict[str, list[float]]:
+    """Scores over `evaluate.games` games of Q_S on its own task ("source"), of random play there
+    ("random"), and of Q_S on the target task of each spec in `transforms`, its states as they are:
+    what the source agent keeps of a changed task with no correspondence at all."""
+    eps = params.evaluate.epsilon
+    q_net.eval()
+    q_policy = greedy_policy(q_net, device)
+
+    def greedy(n_actions: int, rng: np.random.Generator) -> Policy:
+        return epsilon_greedy(q_policy, eps, n_actions, rng)
+
+    plays = [("source", None, greedy), ("random", None, random_policy)]
+    plays += [(spec, dataclasses.replace(params.target, transform=spec), greedy) for spec in transforms]
+    scores = {}
+    for name, target, make_policy in plays:
+        progress = Progress(params.evaluate.games, "game", f"zero-shot {name}")
+        scores[name] = _play(params, target, make_policy, seed, progress)
+        progress.close()
     return scores
 
 

@@ -7,7 +7,7 @@ the same budget and seed):
     scratch   a new Q-network, the source agent's recipe, exploration from epsilon_start = 1
 The pretrained arms start from a policy, so they explore with `finetune.eps_start` instead, and
 learn at `finetune.lr_scale` times the source's rate (a fresh Adam at the full rate can knock a
-good policy down in its first updates: measured on CartPole, 500 -> 67 over the first 20 games).
+good policy down in its first updates: docs/finetuning.md).
 `steps_to_threshold` reads a learning curve: the first point where the mean score of the last 20
 games reaches the threshold.
 """

@@ -75,8 +75,7 @@ def relative_model_loss(env_model: Callable[[torch.Tensor, torch.Tensor], torch.
                         ) -> torch.Tensor:
     """L_M over the mean change of the newest frame, |G_T(s_t+1) - G_T(s_t)|: how much of what
     changes F_S fails to predict. A map that crops or flattens the picture lowers L_M by leaving
-    less to predict (measured on rot90 Pong: the right quarter turn shifted 12 pixels off the score
-    gave L_M 0.000101 against 0.000168 unshifted); this ratio ranks it behind (0.192 against 0.180)."""
+    less to predict; this ratio ranks it behind the map that keeps the picture (docs/structured.md)."""
     change = (mapped_next_t[:, -1].float() - mapped_t[:, -1].float()).abs().mean()
     return model_loss(env_model, mapped_t, action_t, mapped_next_t) / change.clamp_min(1e-8)
 

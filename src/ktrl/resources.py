@@ -13,7 +13,7 @@ FRAME_BYTES = 4 * 84 * 84  # one uint8 frame stack
 
 def memory_store_bytes(transitions: int) -> int:
     """A generous bound on a zarr memory store: obs and next_obs at a compression ratio of 1/4
-    (measured here: 1/50), twice over for the temporary copy and DVC's cache."""
+    (Atari frames compress far better), twice over for the temporary copy and DVC's cache."""
     return 2 * (2 * transitions * FRAME_BYTES) // 4
 
 

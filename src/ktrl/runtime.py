@@ -56,8 +56,7 @@ def bf16_autocast(device: torch.device | str, enabled: bool) -> torch.autocast:
 
 def native_bf16() -> str | None:
     """The CPU flags that compute bf16 natively (amx_bf16, avx512_bf16), or None where torch emulates
-    bf16 (measured on such a CPU: a half-width Q-network trains 1.6x and plays 2.8x slower under bf16
-    autocast than in fp32)."""
+    bf16, which is then slower than fp32 (docs/reproduce.md)."""
     try:
         with open("/proc/cpuinfo") as f:
             flags = set(f.read().split())

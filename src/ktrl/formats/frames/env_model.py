@@ -7,9 +7,9 @@ default that the network improves on. Frames are float32 in [0, 1], as everywher
 
 In use (eval mode) a predicted change smaller than `dead_zone` is snapped to zero. The network
 learns the moving objects well, but leaves a faint haze of tiny changes over the static 99% of the
-frame, which cost more L1 than the objects gain (measured here: L1 0.00173 with the haze, 0.00033
-without, copy baseline 0.00096). Training sees the smooth change, so that every pixel has a
-gradient; moving objects differ from the background by more than 0.1.
+frame, which cost more L1 than the objects gain (docs/env-model.md). Training sees the smooth
+change, so that every pixel has a gradient; moving objects differ from the background by more
+than 0.1.
 
 F uses BatchNorm, as the paper: the action enters as constant planes, and instance norm would
 subtract exactly that per-channel constant again, leaving F blind to the action.
@@ -73,8 +73,8 @@ def change_weighted_mse(pred: torch.Tensor, true: torch.Tensor, last: torch.Tens
     the last frame by more than `threshold`.
 
     Only a few pixels change per step (ball, paddles). Plain L1, which seeks the median, learned to
-    predict that nothing moves, and so did plain squared error in as many steps (measured here:
-    no gain on the copy baseline, no dependence on the action); weighting the pixels that move
+    predict that nothing moves, and so did plain squared error in as many steps (no gain on the
+    copy baseline, no dependence on the action: docs/env-model.md); weighting the pixels that move
     makes the change itself the thing to learn.
     """
     w = 1.0 + change_weight * ((true - last).abs() > threshold).float()

@@ -258,8 +258,8 @@ def rotation_of(g: nn.Module) -> RotationGenerator | None:
 def structured_alone(generators: list[nn.Module]) -> Iterator[None]:
     """Within: a ResNet-then-structured generator is its structured layer alone (its ResNet part
     skipped), so that the search scores the structured layer's candidates, not what an untrained
-    ResNet makes of the frames. Measured on rot90 (frame-wise ResNet, 32 transitions): scored
-    through the untrained ResNet the angle search chose 18.9 degrees, next to the local minimum at 0."""
+    ResNet makes of the frames (scored through the untrained ResNet, the angle search on rot90
+    chose a wrong angle: docs/correspondence.md)."""
     parts = [(g, g.resnet) for g in generators if isinstance(g, Chain) and hasattr(g, "resnet")]
     try:
         for g, _ in parts:

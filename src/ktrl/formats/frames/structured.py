@@ -14,8 +14,7 @@ Spatial layers sample bilinearly while training, so that gradients reach their p
 the image. In eval mode (when the policy plays) a map within a small tolerance of an exact pixel
 map (a dihedral element with a whole-pixel shift) samples the nearest pixel, which gives the exact
 turned, mirrored or shifted frame: bilinear sampling a quarter of a degree off blurs the 2-pixel
-ball, and Q_S then lost whole games (measured: 16.1 over 10 games against 19.8 with nearest
-sampling, at -89.75 degrees).
+ball, and Q_S then lost whole games (docs/correspondence.md).
 """
 
 from __future__ import annotations

@@ -50,7 +50,7 @@ class _VectorGenerator(nn.Module):
 
     The constants come from the memories (`fit_scales`), not from the target map, and are fixed
     buffers. Without them the offsets of an affine target leave gradient descent badly
-    conditioned (measured: affine targets stuck at L_M 0.0047 against 0.0012 reachable).
+    conditioned (docs/vector-states.md, "Standardised generators").
     """
 
     def __init__(self, dim: int, core: nn.Module):
