@@ -216,7 +216,7 @@ def learn_correspondence(cfg: CorrespondenceConfig, loss: LossSettings, task: Ta
     """Learn G_T from the memories through the frozen Q_S and F_S, scoring it on `task` every
     cfg.eval_every updates; `attrs_t` (the target memory's attributes) lets vector states draw
     their pictures against the true target map. Batches, the image pools and the search draw
-    from rngs.numpy, instance noise from rngs.torch (on `device`), the networks' initial
+    from rngs.numpy, the noise of a quantised cycle from rngs.torch (on `device`), the networks' initial
     weights from torch's global generator as the stage seeded it; evaluation games from `seed`.
     With `stop_score`, learning ends at the first evaluation whose games average at least that."""
     run = _learner(cfg, loss, task, seed, rngs, q_net, env_model, mem_s, mem_t, device, attrs_t or {},

@@ -58,7 +58,7 @@ def write_readme_table(text: str, readme: Path = README) -> None:
 
 def _tables(rows: list[dict[str, Any]]) -> str:
     """The results table of `rows`, then the fine-tuning tables of the default run and of each
-    vector-state experiment that has its own."""
+    experiment of another game that has its own."""
     table = results_table(rows) + "\n\n" + finetune_table()
     for r in rows:
         if not of_default_game(r["params"]) and r.get("finetune"):

@@ -178,15 +178,20 @@ def default_params() -> dict[str, Any]:
     return _flat(yaml.safe_load(Path("params.yaml").read_text()))
 
 
+def default_game() -> str:
+    """params.yaml's env.game; pong where it names none (as every run before the key existed)."""
+    return str(default_params().get("env.game") or "pong")
+
+
 def game_of(params: dict[str, Any]) -> str:
     """A run's env.game: its own, else params.yaml's."""
-    return str(params.get("env.game") or default_params()["env.game"])
+    return str(params.get("env.game") or default_game())
 
 
 def of_default_game(params: dict[str, Any]) -> bool:
     """Whether a run plays params.yaml's game: such runs share the report's figures and tables;
     a run of another game gets its own."""
-    return game_of(params) == default_params()["env.game"]
+    return game_of(params) == default_game()
 
 
 def load_rows() -> list[dict[str, Any]]:

@@ -13,7 +13,16 @@ from ktrl.config import TargetConfig
 from ktrl.formats.registry import game_format
 from ktrl.games import score_axis
 from ktrl.io import atomic_path
-from ktrl.report_collect import ARMS, FIGURES, METRICS, default_params, game_of, of_default_game, read_csv
+from ktrl.report_collect import (
+    ARMS,
+    FIGURES,
+    METRICS,
+    default_game,
+    default_params,
+    game_of,
+    of_default_game,
+    read_csv,
+)
 from ktrl.report_tables import run_label
 from ktrl.tables import cell
 
@@ -57,13 +66,13 @@ def render_figures(rows: list[dict[str, Any]]) -> list[Path]:
     import matplotlib.pyplot as plt
 
     out = []
-    own_range = score_axis(default_params()["env.game"])
+    own_range = score_axis(default_game())
     arms = {arm: read_csv(METRICS / f"plots/finetune_{arm}.csv") for arm, _, _ in ARMS}
     if any(arms.values()):
         summary_path = METRICS / "finetune.json"
         summary = json.loads(summary_path.read_text()) if summary_path.is_file() else None
-        out.append(_finetune_figure(plt, arms, own_range, "Learning rotated Pong", "finetune_curves.png",
-                                    summary))
+        title = f"Learning {default_game()} through {default_params().get('target.transform')}"
+        out.append(_finetune_figure(plt, arms, own_range, title, "finetune_curves.png", summary))
     own_rows = [r for r in rows if of_default_game(r["params"])]
     other_rows = [r for r in rows if not of_default_game(r["params"])]
     for r in other_rows:
@@ -105,7 +114,7 @@ def render_figures(rows: list[dict[str, Any]]) -> list[Path]:
         fig, ax = plt.subplots(figsize=(7, 3.5))
         ax.plot([p["step"] / 1e6 for p in source], [p["reward"] for p in source], color="tab:blue")
         ax.set(xlabel="agent steps (millions)", ylabel="mean score of the last 20 games",
-               ylim=own_range, title=f"train_source: Q_S learning {default_params()['env.game']}")
+               ylim=own_range, title=f"train_source: Q_S learning {default_game()}")
         ax.grid(alpha=0.3)
         out.append(_save(fig, "source_curve.png"))
         plt.close(fig)
@@ -123,7 +132,7 @@ def source_runs_figure(rows: list[dict[str, Any]]) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    own, out = default_params()["env.game"], []
+    own, out = default_game(), []
     for game in sorted({game_of(r["params"]) for r in runs}, key=lambda g: (g != own, g)):
         fig, ax = plt.subplots(figsize=(7, 4))
         for r in (r for r in runs if game_of(r["params"]) == game):
@@ -155,7 +164,7 @@ def structured_figures(plt, rows: list[dict[str, Any]]) -> list[Path]:
         fmt = game_format(game_of(p))
         fig = fmt.mapping_figure(plt, r.get("correspondence") or {}, target,
                                  f"{r['name']}: {p.get('correspondence.generator')} G_T on "
-                                 f"{p.get('target.transform')} Pong")
+                                 f"{p.get('target.transform')} {game_of(p)}")
         if fig is not None:
             out.append(_save(fig, f"{_file_name(r['name'])}_structured.png"))
             plt.close(fig)
