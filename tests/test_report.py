@@ -2,10 +2,13 @@
 
 import json
 import os
+from pathlib import Path
 
 from PIL import Image
 
 from ktrl import report, report_collect, report_tables
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _write(path, text):
@@ -220,3 +223,30 @@ def test_an_experiment_s_cached_output_is_read_from_the_dvc_cache(tmp_path):
     sh("git", "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "m")
     assert report_collect._git_json(tmp_path, "HEAD", "m.json") == {"best_step": 200}
     assert report_collect._git_json(tmp_path, "HEAD", "absent.json") is None
+
+
+def test_the_docs_blocks_are_what_the_committed_metrics_render(monkeypatch):
+    """Every block of ktrl.report_pages.BLOCKS holds what its metrics give (a DVC output read as
+    dvc.lock records it); `python -m ktrl.report pages` rewrites them."""
+    from ktrl.report_pages import BLOCKS, read_block
+
+    monkeypatch.chdir(ROOT)
+    stale = [f"{page}: {name}" for name, (page, render) in BLOCKS.items()
+             if read_block(page, name) != render()]
+    assert stale == [], "run `python -m ktrl.report pages`"
+
+
+def test_a_page_without_its_markers_is_one_line(tmp_path):
+    import pytest
+
+    from ktrl.errors import KtError
+    from ktrl.report_pages import write_block
+
+    page = tmp_path / "p.md"
+    page.write_text("# p\n")
+    with pytest.raises(KtError, match=r"p.md: no <!-- evaluate:start --> \.\.\. <!-- evaluate:end -->"):
+        write_block(page, "evaluate", "x")
+    assert page.read_text() == "# p\n"
+    page.write_text("a\n<!-- evaluate:start -->\nold\n<!-- evaluate:end -->\nb\n")
+    write_block(page, "evaluate", "new")
+    assert page.read_text() == "a\n<!-- evaluate:start -->\nnew\n<!-- evaluate:end -->\nb\n"

@@ -26,6 +26,7 @@ from ktrl.correspondence import transfer_policy
 from ktrl.formats.registry import state_format
 from ktrl.play import Policy, epsilon_greedy, greedy_policy, play_games, random_policy
 from ktrl.progress import Progress
+from ktrl.tables import cell, markdown
 
 POLICIES = ("transfer", "random", "no_correspondence", "source")
 
@@ -107,6 +108,19 @@ def zero_shot(params: Params, q_net: nn.Module, device: torch.device, seed: int,
         scores[name] = _play(params, target, make_policy, seed, progress)
         progress.close()
     return scores
+
+
+def zero_shot_table(scores: dict[str, list[float]]) -> str:
+    """`zero_shot`'s scores as a markdown table: each one's mean ± 95% interval, its games, and its
+    share of the gap from random play to Q_S on its own task."""
+    source, random = (mean_ci95(scores[k])[0] for k in ("source", "random"))
+    rows = []
+    for name, games in scores.items():
+        mean, ci = mean_ci95(games)
+        rows.append([name, f"{cell(mean)} ± {cell(ci)}", str(len(games)),
+                     cell(transfer_ratio(mean, random, source), 2)])
+    header = ["Q_S plays", "score ± 95% CI", "games", "(score - random) / (source - random)"]
+    return "\n".join(markdown(header, rows))
 
 
 def _finite(x: float, digits: int) -> float | None:

@@ -7,6 +7,8 @@
                                     in metrics/ablation.md
     python -m ktrl.report readme    the default run's and the headline experiments' rows into
                                     README.md, between its result markers
+    python -m ktrl.report pages     the blocks of the docs pages that the committed metrics make
+                                    (ktrl.report_pages; tests/test_report.py checks them)
     python -m ktrl.report           render, then readme
     python -m ktrl.report collect   snapshot every named DVC experiment (`dvc exp show --json`)
                                     into metrics/experiments/<name>.json, committed with git
@@ -30,30 +32,18 @@ from ktrl.errors import KtError
 from ktrl.io import atomic_path
 from ktrl.report_collect import METRICS, collect_experiments, load_rows, of_default_game
 from ktrl.report_figures import render_figures, source_runs_figure
+from ktrl.report_pages import README, markers, write_block, write_pages
 from ktrl.report_tables import ablation_table, finetune_table, results_table, source_table
 from ktrl.sweeps import SWEEPS
 from ktrl.sweeps import table as sweep_table
 
 RESULTS, ABLATION = METRICS / "results.md", METRICS / "ablation.md"
-README = Path("README.md")
-START, END = "<!-- results:start -->", "<!-- results:end -->"
+START, END = markers("results")
 
 # The rows of README.md's table beside the default run: the paper's experiments and the vector-state
 # one (metrics/results.md has every experiment and every sweep).
 HEADLINE = ("cartpole", "exp1", "exp1-fw-800", "exp2-gan", "exp2-cyclegan", "exp2-resnet", "exp2-rr-fw",
             "affine-rot90", "affint-rot90-invert-joint")
-
-# The rows of README.md's table beside the default run: the paper's experiments and the vector-state
-
-
-def write_readme_table(text: str, readme: Path = README) -> None:
-    body = readme.read_text()
-    if START not in body or END not in body:
-        raise KtError(f"{readme}: no {START} ... {END} markers to write the results table between")
-    head, rest = body.split(START, 1)
-    _, tail = rest.split(END, 1)
-    with atomic_path(readme) as tmp:
-        tmp.write_text(f"{head}{START}\n{text}\n{END}{tail}")
 
 
 def _tables(rows: list[dict[str, Any]]) -> str:
@@ -102,14 +92,15 @@ def write_readme(results: Path = RESULTS, readme: Path = README) -> Path:
     if others or list(SWEEPS.glob("*.json")):
         text += (f"\n\nEvery experiment ({others} more) and every sweep's table: "
                  f"[{results.as_posix()}]({results.as_posix()}).")
-    write_readme_table(text, readme)
+    write_block(readme, "results", text)
     return readme
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("command", nargs="?", choices=["all", "render", "readme", "collect"], default="all")
+    parser.add_argument("command", nargs="?", default="all",
+                        choices=["all", "render", "readme", "pages", "collect"])
     parser.add_argument("--rev", help="collect: the experiments based on this commit (default HEAD)")
     parser.add_argument("--repo", type=Path, default=Path("."),
                         help="collect: the clone whose experiments to collect (written here)")
@@ -122,6 +113,8 @@ def main(argv: list[str] | None = None) -> None:
         paths = render() if args.command in ("all", "render") else []
         if args.command in ("all", "readme"):
             paths.append(write_readme())
+        if args.command == "pages":
+            paths += write_pages()
         print("\n".join(str(p) for p in paths))
     except KtError as e:
         print(f"error: {e}", file=sys.stderr)

@@ -11,26 +11,13 @@ import dataclasses
 from pathlib import Path
 
 from ktrl.cli import run_stage, stage_parser
-from ktrl.evaluation import mean_ci95, transfer_ratio, zero_shot
+from ktrl.evaluation import zero_shot, zero_shot_table
 from ktrl.formats.registry import check_model_fits, check_params, load_qnetwork
 from ktrl.io import write_json
 from ktrl.params import load_params
 from ktrl.presets import PRESETS, preset_params
 from ktrl.runtime import resolve_device, seed_everything
 from ktrl.seeds import TEST
-from ktrl.tables import cell, markdown
-
-
-def table(scores: dict[str, list[float]]) -> str:
-    """Each policy's mean ± 95% interval, and its share of Q_S's own score above random play."""
-    source, random = (mean_ci95(scores[k])[0] for k in ("source", "random"))
-    rows = []
-    for name, games in scores.items():
-        mean, ci = mean_ci95(games)
-        ratio = transfer_ratio(mean, random, source)
-        rows.append([name, f"{cell(mean)} ± {cell(ci)}", str(len(games)), cell(ratio, 2)])
-    header = ["Q_S plays", "score ± 95% CI", "games", "(score - random) / (source - random)"]
-    return "\n".join(markdown(header, rows))
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -52,7 +39,7 @@ def main(argv: list[str] | None = None) -> None:
     scores = zero_shot(params, q_net, device, test_seed, transforms)
     print(f"{params.env.game}, {params.evaluate.games} test games from seed {test_seed}, epsilon "
           f"{params.evaluate.epsilon}")
-    print(table(scores))
+    print(zero_shot_table(scores))
     if args.out:
         write_json(args.out, {"game": params.env.game, "test_seed": test_seed, "scores": scores})
 

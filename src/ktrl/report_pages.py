@@ -1,0 +1,98 @@
+"""The blocks of README.md and the docs pages that the committed metrics make: each page holds a
+block between `<!-- NAME:start -->` and `<!-- NAME:end -->`; `python -m ktrl.report readme` writes
+them, and tests/test_report.py checks that every page holds what its metrics give.
+
+A metric that is a DVC output (metrics/evaluate.json) is read as dvc.lock records it: from the
+workspace, the local cache, or the bundled remote of a fresh clone.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+import dvc.api
+
+from ktrl.errors import KtError
+from ktrl.evaluation import POLICIES, zero_shot_table
+from ktrl.io import atomic_path
+from ktrl.report_collect import METRICS, default_params
+from ktrl.tables import markdown
+
+README = Path("README.md")
+
+
+def markers(name: str) -> tuple[str, str]:
+    return f"<!-- {name}:start -->", f"<!-- {name}:end -->"
+
+
+def read_block(page: Path, name: str) -> str:
+    """The text between a page's markers of `name` (a one-line error where it has none)."""
+    start, end = markers(name)
+    body = page.read_text()
+    if start not in body or end not in body:
+        raise KtError(f"{page}: no {start} ... {end} markers to write the {name} block between")
+    return body.split(start, 1)[1].split(end, 1)[0].strip("\n")
+
+
+def write_block(page: Path, name: str, text: str) -> None:
+    """`text` in place of the block `name` of `page`, the rest of the page as it was."""
+    read_block(page, name)  # the markers, or the one-line error
+    start, end = markers(name)
+    head, rest = page.read_text().split(start, 1)
+    tail = rest.split(end, 1)[1]
+    with atomic_path(page) as tmp:
+        tmp.write_text(f"{head}{start}\n{text}\n{end}{tail}")
+
+
+def _committed_json(path: str) -> dict:
+    try:
+        return json.loads(dvc.api.read(path, repo="."))
+    except Exception as e:  # not in the workspace, the cache or the remote: nothing to render from
+        raise KtError(f"{path}: cannot be read as dvc.lock records it ({type(e).__name__})") from None
+
+
+def evaluate_block() -> str:
+    """The committed run's `evaluate`: every policy's mean ± 95% interval, and the ratio."""
+    e = _committed_json("metrics/evaluate.json")
+    p = default_params()
+    target = f"{p.get('env.game')} through {p.get('target.transform')}"
+    words = {"transfer": f"**transferred, Q_S(G_T(s)) on {target}**", "random": f"random, on {target}",
+             "no_correspondence": f"Q_S on {target}, no correspondence",
+             "source": f"Q_S on {p.get('env.game')} (the ceiling)"}
+    rows = []
+    for name in POLICIES:
+        score = f"{e[f'{name}_mean_reward']:.2f} ± {e[f'{name}_ci95']:.2f}"
+        rows.append([words[name], f"**{score}**" if name == "transfer" else score])
+    rows.append(["`transfer_ratio`", f"**{e['transfer_ratio']:.2f}**"])
+    intro = (f"[`metrics/evaluate.json`](../metrics/evaluate.json): {e['games']} games each from test seed "
+             f"{e['test_seed']:,} (games that trained, stopped and selected nothing).\n\n")
+    return intro + "\n".join(markdown(["policy", "mean score ± 95% CI"], rows))
+
+
+def stage_times_block() -> str:
+    """metrics/repro_times.md: the committed `make repro`'s stage times, machine and ceiling."""
+    return (METRICS / "repro_times.md").read_text().strip("\n")
+
+
+def zero_shot_block(game: str) -> Callable[[], str]:
+    def render() -> str:
+        return zero_shot_table(json.loads((METRICS / "zero_shot" / f"{game}.json").read_text())["scores"])
+
+    return render
+
+
+# name -> (page, what renders it)
+BLOCKS: dict[str, tuple[Path, Callable[[], str]]] = {
+    "evaluate": (Path("docs/evaluation.md"), evaluate_block),
+    "stage-times": (Path("docs/reproduce.md"), stage_times_block),
+    "zero-shot-breakout": (Path("docs/targets.md"), zero_shot_block("breakout")),
+}
+
+
+def write_pages() -> list[Path]:
+    """Every block of BLOCKS rendered into its page; the pages written."""
+    for name, (page, render) in BLOCKS.items():
+        write_block(page, name, render())
+    return sorted({page for page, _ in BLOCKS.values()})
