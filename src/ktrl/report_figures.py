@@ -57,6 +57,32 @@ def _finetune_figure(plt, arms: dict[str, list[dict[str, float]]], ylim: tuple[f
     return path
 
 
+def _own_figures(plt, r: dict[str, Any]) -> list[Path]:
+    """A run of another game than params.yaml's: its fine-tuning curves and its evaluation curve,
+    each a figure of its own on its game's score axis."""
+    out = []
+    ylim = score_axis(game_of(r["params"]))
+    curves = {arm: [{k: float(v) for k, v in p.items()} for p in pts]
+              for arm, pts in (r.get("finetune_curves") or {}).items()}
+    if any(curves.values()):
+        out.append(_finetune_figure(plt, curves, ylim, f"{r['name']}: learning "
+                                    f"{r['params'].get('env.game')} through a "
+                                    f"{r['params'].get('target.transform')}",
+                                    f"{r['name']}_finetune_curves.png", r.get("finetune")))
+    pts = [{k: float(v) for k, v in p.items()} for p in r.get("eval_curve") or []]
+    if pts:
+        fig, ax = plt.subplots(figsize=(7, 3.5))
+        ax.plot([p["step"] for p in pts], [p["eval_reward"] for p in pts], marker="o", color="tab:green")
+        ax.set(xlabel="correspondence updates", ylabel="mean return of Q_S(G_T(s))",
+               ylim=ylim, title=f"{r['name']}: {r['params'].get('env.game')} through a "
+                                f"{r['params'].get('target.transform')} of its state, "
+                                f"{r['params'].get('correspondence.generator')} G_T")
+        ax.grid(alpha=0.3)
+        out.append(_save(fig, f"{r['name']}_correspondence_eval.png"))
+        plt.close(fig)
+    return out
+
+
 def render_figures(rows: list[dict[str, Any]]) -> list[Path]:
     """The default run's fine-tuning curves and one figure of the evaluation curves of every run
     of params.yaml's game; a run of another game its own of each."""
@@ -76,25 +102,7 @@ def render_figures(rows: list[dict[str, Any]]) -> list[Path]:
     own_rows = [r for r in rows if of_default_game(r["params"])]
     other_rows = [r for r in rows if not of_default_game(r["params"])]
     for r in other_rows:
-        ylim = score_axis(game_of(r["params"]))
-        curves = {arm: [{k: float(v) for k, v in p.items()} for p in pts]
-                  for arm, pts in (r.get("finetune_curves") or {}).items()}
-        if any(curves.values()):
-            out.append(_finetune_figure(plt, curves, ylim, f"{r['name']}: learning "
-                                        f"{r['params'].get('env.game')} through a "
-                                        f"{r['params'].get('target.transform')}",
-                                        f"{r['name']}_finetune_curves.png", r.get("finetune")))
-        pts = [{k: float(v) for k, v in p.items()} for p in r.get("eval_curve") or []]
-        if pts:
-            fig, ax = plt.subplots(figsize=(7, 3.5))
-            ax.plot([p["step"] for p in pts], [p["eval_reward"] for p in pts], marker="o", color="tab:green")
-            ax.set(xlabel="correspondence updates", ylabel="mean return of Q_S(G_T(s))",
-                   ylim=ylim, title=f"{r['name']}: {r['params'].get('env.game')} through a "
-                                        f"{r['params'].get('target.transform')} of its state, "
-                                        f"{r['params'].get('correspondence.generator')} G_T")
-            ax.grid(alpha=0.3)
-            out.append(_save(fig, f"{r['name']}_correspondence_eval.png"))
-            plt.close(fig)
+        out += _own_figures(plt, r)
     if own_rows:
         fig, ax = plt.subplots(figsize=(7, 4))
         for r in own_rows:
