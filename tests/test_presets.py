@@ -21,8 +21,23 @@ def test_preset_flags_are_dvc_set_flags_of_real_keys():
 def test_every_preset_is_a_valid_run_of_the_params(name):
     params = preset_params(name, ROOT / "params.yaml")
     assert flags(name) and all(f.startswith("-S ") for f in flags(name))
-    if name.startswith("exp"):
+    if name.startswith("exp") and "-no-" not in name:
         assert params.correspondence.framewise and params.memory.source_epsilon == 1.0
+
+
+def test_each_ablation_row_undoes_exactly_its_part_of_the_recipe():
+    from ktrl.presets import ABLATED
+
+    defaults = yaml.safe_load((ROOT / "params.yaml").read_text())
+    full = preset_params("exp1-fw", ROOT / "params.yaml")
+    for part, keys in ABLATED.items():
+        row = PRESETS[f"exp1-fw-no-{part}"]
+        assert set(PRESETS["exp1-fw"]) - set(row) == set(keys)
+        params = preset_params(f"exp1-fw-no-{part}", ROOT / "params.yaml")
+        for key in keys:
+            section, name = key.split(".")
+            assert getattr(getattr(params, section), name) == defaults[section][name]
+            assert getattr(getattr(params, section), name) != getattr(getattr(full, section), name)
 
 
 def test_the_headline_recipes_print_as_they_ran():

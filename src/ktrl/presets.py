@@ -6,7 +6,8 @@
 through a seeded signed permutation of its state as the target, the linear generator.
 `exp1-fw-800` (Experiment 1, identical target) and `exp2-rr-fw` (the paper's ResNet arm of
 Experiment 2) are the frame-wise ResNet recipe of docs/correspondence.md; `exp1-fw` is the same
-recipe at 400 updates; `affine-rot90`, `affine-zoom`, `affine-shift`, `intensity-invert` and
+recipe at 400 updates and `exp1-fw-no-PART` its ablation, one change of it undone (ABLATED);
+`affine-rot90`, `affine-zoom`, `affine-shift`, `intensity-invert` and
 `affint-rot90-invert-joint` the structured generators on Pong seen through those transforms
 (docs/structured.md); `breakout` Breakout as the source task, `breakout-green-lines` its
 green-lines variant, on which Q_S plays no better than random, through the frame-wise ResNet
@@ -41,6 +42,18 @@ FRAMEWISE_RESNET: dict[str, Any] = {
     "correspondence.lr": 0.0005,
 }
 
+# The ablation of that recipe (docs/correspondence.md "The ablation"): exp1-fw with one change
+# back at its params.yaml default; the smaller networks, batch and learning rate go together.
+ABLATED: dict[str, tuple[str, ...]] = {
+    "random-ms": ("memory.source_epsilon",),
+    "framewise": ("correspondence.framewise",),
+    "fullres": ("correspondence.downsampling",),
+    "feature": ("correspondence.feature_weight",),
+    "quantnoise": ("correspondence.cycle_quantize", "correspondence.cycle_noise"),
+    "motion": ("correspondence.cycle_change_weight",),
+    "small": ("correspondence.filters", "correspondence.disc_filters", "correspondence.batch_size",
+              "correspondence.lr"),
+}
 # The structured generators' runs (docs/structured.md): the searched start scored before any update.
 STRUCTURED: dict[str, Any] = {"correspondence.steps": 600, "correspondence.eval_at_start": True}
 
@@ -118,6 +131,10 @@ PRESETS: dict[str, dict[str, Any]] = {
         "finetune.curve_every": 5_000,
     },
 }
+
+
+PRESETS.update({f"exp1-fw-no-{part}": {k: v for k, v in PRESETS["exp1-fw"].items() if k not in keys}
+                for part, keys in ABLATED.items()})
 
 
 def apply(params: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
