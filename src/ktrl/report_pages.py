@@ -17,7 +17,8 @@ import dvc.api
 from ktrl.errors import KtError
 from ktrl.evaluation import POLICIES, zero_shot_table
 from ktrl.io import atomic_path
-from ktrl.report_collect import METRICS, default_params
+from ktrl.report_collect import METRICS, default_params, load_rows
+from ktrl.report_tables import recipe_ablation_table, seeds_table
 from ktrl.tables import markdown
 
 README = Path("README.md")
@@ -83,11 +84,25 @@ def zero_shot_block(game: str) -> Callable[[], str]:
     return render
 
 
+def seeds_block() -> str:
+    """The ResNet recipes at each correspondence seed, from their snapshots in metrics/experiments/."""
+    return seeds_table(load_rows(), ("exp2-rr-fw", "exp1-fw-800"))
+
+
+def ablation_block() -> str:
+    """exp1-fw and each of its ablation rows (ktrl.presets.ABLATED), from their snapshots."""
+    from ktrl.presets import ABLATED
+
+    return recipe_ablation_table(load_rows(), "exp1-fw", ABLATED)
+
+
 # name -> (page, what renders it)
 BLOCKS: dict[str, tuple[Path, Callable[[], str]]] = {
     "evaluate": (Path("docs/evaluation.md"), evaluate_block),
     "stage-times": (Path("docs/reproduce.md"), stage_times_block),
     "zero-shot-breakout": (Path("docs/targets.md"), zero_shot_block("breakout")),
+    "seeds": (Path("docs/correspondence.md"), seeds_block),
+    "ablation": (Path("docs/correspondence.md"), ablation_block),
 }
 
 

@@ -6,6 +6,7 @@ import json
 from typing import Any
 
 from ktrl.report_collect import METRICS, PARAM_KEYS, game_of, of_default_game
+from ktrl.sweeps import interval
 from ktrl.tables import cell, markdown
 
 PAPER_GAME = "pong"  # every experiment of the paper plays Pong
@@ -132,3 +133,63 @@ def finetune_table(f: dict[str, Any] | None = None, task: str = "rotated Pong") 
     lines += ["", f"training_time_reduction = 1 - transfer / scratch = **{cell(red, 3)}**"
               + (" (scratch censored at the budget: a lower bound)" if f.get("scratch_censored") else "")]
     return "\n".join(lines)
+
+
+def _selection(r: dict[str, Any]) -> str:
+    """The kept G_T's selection score, over how many games, at which update."""
+    c, games = r.get("correspondence") or {}, r.get("full_params", {}).get("correspondence.eval_games")
+    if c.get("best_eval_reward") is None:
+        return "–"
+    return f"{cell(c['best_eval_reward'])} ({games} games) at {c.get('best_step')}"
+
+
+def _transfer(r: dict[str, Any]) -> tuple[str, str]:
+    e = r.get("evaluate") or {}
+    if not e:
+        return "–", "–"
+    score = f"**{cell(e['transfer_mean_reward'], 2)}** ± {cell(e['transfer_ci95'], 2)}"
+    return score, cell(e["transfer_ratio"], 2)
+
+
+def _run_cells(r: dict[str, Any]) -> list[str]:
+    """updates, stopped, wall s, the kept G_T's selection score, test transfer, ratio."""
+    c = r.get("correspondence") or {}
+    return [cell(c.get("steps")), "yes" if c.get("stopped_early") else "no", cell(c.get("wall_seconds"), 0),
+            _selection(r), *_transfer(r)]
+
+
+RUN_HEADER = ["updates", "stopped", "wall s", "selection score of the kept G_T", "test transfer ± 95% CI",
+              "ratio"]
+
+
+def seeds_table(rows: list[dict[str, Any]], recipes: tuple[str, ...]) -> str:
+    """Each recipe at every correspondence seed it ran (`NAME`, `NAME-seedN`), then the mean over
+    its seeds with a 95% interval of that mean (Student's t over seeds)."""
+    by_name = {r["name"]: r for r in rows}
+    cells, summaries = [], []
+    for recipe in recipes:
+        runs = sorted((r for n, r in by_name.items() if n == recipe or n.startswith(f"{recipe}-seed")),
+                      key=lambda r: r["full_params"].get("correspondence.seed_offset", 0))
+        cells += [[f"`{r['name']}`", str(r["full_params"].get("correspondence.seed_offset", 0)),
+                   *_run_cells(r)] for r in runs]
+        scores = [r["evaluate"]["transfer_mean_reward"] for r in runs if r.get("evaluate")]
+        if len(scores) > 1:
+            s = interval(scores)
+            summaries.append(f"- `{recipe}` over {s['n']} seeds: mean **{s['mean']:.2f}**, 95% interval "
+                             f"of the mean [{s['ci95_low']:.2f}, {s['ci95_high']:.2f}], "
+                             f"from {s['min']:.2f} to {s['max']:.2f}")
+    return "\n".join([*markdown(["experiment", "correspondence seed", *RUN_HEADER], cells), "", *summaries])
+
+
+def recipe_ablation_table(rows: list[dict[str, Any]], full: str, ablated: dict[str, tuple[str, ...]]) -> str:
+    """The recipe `full`, then each `full-no-PART` row that ran: the keys it set back to their
+    defaults (the value it ran with), and what the run gave."""
+    by_name = {r["name"]: r for r in rows}
+    cells = []
+    for part, keys in {"": (), **ablated}.items():
+        r = by_name.get(f"{full}-no-{part}" if part else full)
+        if r is None:
+            continue
+        undone = ", ".join(f"{k.split('.')[-1]}={r['full_params'].get(k)}" for k in keys) or "– (the recipe)"
+        cells.append([f"`{r['name']}`", undone, *_run_cells(r)])
+    return "\n".join(markdown(["experiment", "undone: back to the default", *RUN_HEADER], cells))
