@@ -18,7 +18,7 @@ from ktrl.errors import KtError
 from ktrl.evaluation import POLICIES, zero_shot_table
 from ktrl.io import atomic_path
 from ktrl.report_collect import METRICS, default_params, load_rows
-from ktrl.report_tables import recipe_ablation_table, seeds_table
+from ktrl.report_tables import finetune_table, named_runs_table, recipe_ablation_table, seeds_table
 from ktrl.tables import markdown
 
 README = Path("README.md")
@@ -72,6 +72,40 @@ def evaluate_block() -> str:
     return intro + "\n".join(markdown(["policy", "mean score ± 95% CI"], rows))
 
 
+def source_block() -> str:
+    """The committed run's `train_source`: its score, steps, time and where the time went."""
+    m = _committed_json("metrics/source.json")
+    stops = m.get("stop_evaluations") or []
+    stopped = (f" (stopped early: the stop evaluation at {stops[-1]['step']:,} scored {stops[-1]['score']:g} "
+               f"over {stops[-1]['games']} games)" if m.get("stopped_early") and stops else " (the budget)")
+    rows = [[f"`eval_mean_reward` ({m['eval_games']} games from test seed {m['test_seed']:,})",
+             f"**{m['eval_mean_reward']:g}** (std {m['eval_std_reward']:g})"],
+            ["`env_steps`", f"{m['env_steps']:,}{stopped}"],
+            ["`train_seconds` / `wall_seconds`", f"{m['train_seconds']:,.0f} / {m['wall_seconds']:,.0f} s "
+             f"({m['wall_seconds'] / 60:.1f} min)"],
+            ["`steps_per_second` (agent steps while learning)", f"{m['steps_per_second']:,.0f}"],
+            ["`env_seconds` / `act_seconds` / `learn_seconds`",
+             " / ".join(f"{m[f'{k}_seconds']:,.0f}" for k in ("env", "act", "learn")) + " s"]]
+    return "\n".join(markdown(["metric ([`metrics/source.json`](../metrics/source.json))", "value"], rows))
+
+
+def env_model_block() -> str:
+    """The committed run's F_S: L1 of the predicted next frame on the held-out transitions."""
+    m = _committed_json("metrics/env_model.json")
+    rows = [["copy baseline (s_t+1 = s_t)", f"{m['copy_baseline_val_l1']:.5f}"],
+            ["**F_S**", f"**{m['val_l1']:.5f}** ({100 * m['improvement_over_copy']:.0f}% below copy)"],
+            ["F_S fed another action", f"{m['val_l1_other_action']:.5f}"],
+            [f"F_S without the dead zone ({m['dead_zone']:g})", f"{m['val_l1_without_dead_zone']:.5f}"]]
+    intro = (f"[`metrics/env_model.json`](../metrics/env_model.json): {len(m['history'])} epochs on "
+             f"{m['train_transitions']:,} transitions; L1 on the {m['val_transitions']:,} held out:\n\n")
+    return intro + "\n".join(markdown(["", "L1"], rows))
+
+
+def finetune_block() -> str:
+    """The committed run's fine-tuning arms (metrics/finetune.json)."""
+    return finetune_table(_committed_json("metrics/finetune.json"))
+
+
 def stage_times_block() -> str:
     """metrics/repro_times.md: the committed `make repro`'s stage times, machine and ceiling."""
     return (METRICS / "repro_times.md").read_text().strip("\n")
@@ -96,12 +130,25 @@ def ablation_block() -> str:
     return recipe_ablation_table(load_rows(), "exp1-fw", ABLATED)
 
 
+STRUCTURED_RUNS = ("affine-shift", "affine-zoom", "affine-rot90", "affint-rot90-invert-joint",
+                   "intensity-invert", "affine-shift-staged", "affine-zoom-staged")
+
+
+def structured_block() -> str:
+    """The structured generators' named runs, from their snapshots."""
+    return named_runs_table(load_rows(), STRUCTURED_RUNS)
+
+
 # name -> (page, what renders it)
 BLOCKS: dict[str, tuple[Path, Callable[[], str]]] = {
     "evaluate": (Path("docs/evaluation.md"), evaluate_block),
     "stage-times": (Path("docs/reproduce.md"), stage_times_block),
+    "source-run": (Path("docs/source-agent.md"), source_block),
+    "env-model-run": (Path("docs/env-model.md"), env_model_block),
+    "finetune-run": (Path("docs/finetuning.md"), finetune_block),
     "zero-shot-breakout": (Path("docs/targets.md"), zero_shot_block("breakout")),
     "seeds": (Path("docs/correspondence.md"), seeds_block),
+    "structured": (Path("docs/structured.md"), structured_block),
     "ablation": (Path("docs/correspondence.md"), ablation_block),
 }
 

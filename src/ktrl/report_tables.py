@@ -148,7 +148,7 @@ def _transfer(r: dict[str, Any]) -> tuple[str, str]:
     if not e:
         return "–", "–"
     score = f"**{cell(e['transfer_mean_reward'], 2)}** ± {cell(e['transfer_ci95'], 2)}"
-    return score, cell(e["transfer_ratio"], 2)
+    return score, cell(round(e["transfer_ratio"], 2) + 0.0, 2)  # + 0.0: no "-0.00"
 
 
 def _run_cells(r: dict[str, Any]) -> list[str]:
@@ -193,3 +193,25 @@ def recipe_ablation_table(rows: list[dict[str, Any]], full: str, ablated: dict[s
         undone = ", ".join(f"{k.split('.')[-1]}={r['full_params'].get(k)}" for k in keys) or "– (the recipe)"
         cells.append([f"`{r['name']}`", undone, *_run_cells(r)])
     return "\n".join(markdown(["experiment", "undone: back to the default", *RUN_HEADER], cells))
+
+
+def _found(c: dict[str, Any]) -> str:
+    """What a structured G_T learned: its affine matrix, and how many pixels the true inverse's are."""
+    parts = []
+    if c.get("affine_theta"):
+        parts.append("theta " + "; ".join(" ".join(f"{v:g}" for v in row) for row in c["affine_theta"]))
+    if c.get("intensity_levels"):
+        parts.append("grey levels " + ("falling" if list(c["intensity_levels"].values())[0]
+                                       > list(c["intensity_levels"].values())[-1] else "rising"))
+    if c.get("true_inverse_exact_fraction") is not None:
+        parts.append(f"{100 * c['true_inverse_exact_fraction']:.0f}% of pixels exact")
+    return ", ".join(parts) or "–"
+
+
+def named_runs_table(rows: list[dict[str, Any]], names: tuple[str, ...]) -> str:
+    """The runs `names` (those collected), in that order: task, what the run gave, what G_T found."""
+    by_name = {r["name"]: r for r in rows}
+    cells = [[f"`{n}`", str(by_name[n]["params"].get("target.transform")),
+              str(by_name[n]["params"].get("correspondence.generator")), *_run_cells(by_name[n]),
+              _found(by_name[n].get("correspondence") or {})] for n in names if n in by_name]
+    return "\n".join(markdown(["experiment", "target", "generator", *RUN_HEADER, "G_T found"], cells))
