@@ -19,6 +19,7 @@ from ktrl.evaluation import POLICIES, zero_shot_table
 from ktrl.io import atomic_path
 from ktrl.report_collect import METRICS, default_params, load_rows
 from ktrl.report_tables import finetune_table, named_runs_table, recipe_ablation_table, seeds_table
+from ktrl.sweeps import interval
 from ktrl.tables import markdown
 
 README = Path("README.md")
@@ -106,6 +107,46 @@ def finetune_block() -> str:
     return finetune_table(_committed_json("metrics/finetune.json"))
 
 
+def _transfer(r: dict) -> str:
+    e = r["evaluate"]
+    return f"{e['transfer_mean_reward']:.2f} ± {e['transfer_ci95']:.2f}"
+
+
+def headline_block() -> str:
+    """README's headline numbers: the committed run, then the named experiments they summarise."""
+    e, c = _committed_json("metrics/evaluate.json"), _committed_json("metrics/correspondence.json")
+    f = _committed_json("metrics/finetune.json")
+    runs = {r["name"]: r for r in load_rows()}
+    rows = [["the default, `dvc repro` (rotated Pong, `rotation`)",
+             f"**{_transfer({'evaluate': e})}**, ratio {e['transfer_ratio']:.2f}; "
+             f"G_T kept at update {c['best_step']} after {c['wall_seconds']:.0f} s of learning",
+             "[evaluation](docs/evaluation.md)"],
+            ["fine-tuning through G_T against from scratch",
+             f"`training_time_reduction` **{f['training_time_reduction']:.2f}**",
+             "[fine-tuning](docs/finetuning.md)"],
+            ["structured generators, " + ", ".join(f"`{n}`" for n in STRUCTURED_RUNS[:5]),
+             ", ".join(_transfer(runs[n]) for n in STRUCTURED_RUNS[:5] if n in runs),
+             "[structured](docs/structured.md#transfer-table)"]]
+    for recipe in ("exp2-rr-fw", "exp1-fw-800"):
+        scores = [r["evaluate"]["transfer_mean_reward"] for n, r in sorted(runs.items())
+                  if (n == recipe or n.startswith(f"{recipe}-seed")) and r.get("evaluate")]
+        s = interval(scores)
+        rows.append([f"the frame-wise ResNet, `{recipe}`, over {s['n']} correspondence seeds",
+                     f"mean {s['mean']:.2f}, 95% interval [{s['ci95_low']:.2f}, {s['ci95_high']:.2f}]; "
+                     + ", ".join(f"{v:.2f}" for v in scores),
+                     "[correspondence](docs/correspondence.md#on-the-seed-ranges-three-seeds-of-the-resnet-arm)"])
+    if "breakout" in runs:
+        b = runs["breakout"]["source"]
+        zero = json.loads((METRICS / "zero_shot" / "breakout.json").read_text())["scores"]
+        mean = {k: sum(v) / len(v) for k, v in zero.items()}
+        rows.append(["Breakout: Q_S (its own 20 test games), then on the green-lines variant without G_T, "
+                     "and random play", f"{b['eval_mean_reward']:g} (std {b['eval_std_reward']:.1f}) after "
+                     f"{b['env_steps'] / 1e6:.1f}M steps; {mean['green_lines']:.1f}; {mean['random']:.1f}",
+                     "[targets](docs/targets.md)"])
+    header = ["what (30 test games each, from seeds no other stage plays)", "score ± 95% CI", "more"]
+    return "\n".join(markdown(header, rows))
+
+
 def stage_times_block() -> str:
     """metrics/repro_times.md: the committed `make repro`'s stage times, machine and ceiling."""
     return (METRICS / "repro_times.md").read_text().strip("\n")
@@ -141,6 +182,7 @@ def structured_block() -> str:
 
 # name -> (page, what renders it)
 BLOCKS: dict[str, tuple[Path, Callable[[], str]]] = {
+    "headline": (README, headline_block),
     "evaluate": (Path("docs/evaluation.md"), evaluate_block),
     "stage-times": (Path("docs/reproduce.md"), stage_times_block),
     "source-run": (Path("docs/source-agent.md"), source_block),
