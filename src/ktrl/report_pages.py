@@ -29,21 +29,27 @@ def markers(name: str) -> tuple[str, str]:
     return f"<!-- {name}:start -->", f"<!-- {name}:end -->"
 
 
-def read_block(page: Path, name: str) -> str:
-    """The text between a page's markers of `name` (a one-line error where it has none)."""
+def _split(page: Path, name: str) -> tuple[str, str, str]:
+    """The page before the block `name`, the block, and the page after it (a one-line error where
+    the page has no markers of `name`)."""
     start, end = markers(name)
     body = page.read_text()
     if start not in body or end not in body:
         raise KtError(f"{page}: no {start} ... {end} markers to write the {name} block between")
-    return body.split(start, 1)[1].split(end, 1)[0].strip("\n")
+    head, rest = body.split(start, 1)
+    block, tail = rest.split(end, 1)
+    return head, block.strip("\n"), tail
+
+
+def read_block(page: Path, name: str) -> str:
+    """The text between a page's markers of `name`."""
+    return _split(page, name)[1]
 
 
 def write_block(page: Path, name: str, text: str) -> None:
     """`text` in place of the block `name` of `page`, the rest of the page as it was."""
-    read_block(page, name)  # the markers, or the one-line error
+    head, _, tail = _split(page, name)
     start, end = markers(name)
-    head, rest = page.read_text().split(start, 1)
-    tail = rest.split(end, 1)[1]
     with atomic_path(page) as tmp:
         tmp.write_text(f"{head}{start}\n{text}\n{end}{tail}")
 
