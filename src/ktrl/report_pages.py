@@ -79,6 +79,23 @@ def evaluate_block() -> str:
     return intro + "\n".join(markdown(["policy", "mean score ± 95% CI"], rows))
 
 
+def correspondence_block() -> str:
+    """The committed run's `learn_correspondence`: the kept G_T, its angle, how exact, the time."""
+    c, p = _committed_json("metrics/correspondence.json"), default_params()
+    fraction = p.get("correspondence.stop_fraction")
+    stop = (f", where learning stopped (`stop_fraction` {fraction:g} of Q_S's score)"
+            if c["stopped_early"] else f" of {c['steps']} updates")
+    rows = [[f"`best_eval_reward` ({p.get('correspondence.eval_games')} selection games)",
+             f"**{c['best_eval_reward']:g}** at update {c['best_step']}{stop}"],
+            ["`angle_degrees` of the kept G_T",
+             f"{c['angle_degrees']:g} (the search over {c['angle_search_candidates']} start angles)"],
+            ["`true_inverse_exact_fraction`", f"{100 * c['true_inverse_exact_fraction']:.0f}% of the pixels "
+             "of the unrotated frames given back exactly"],
+            ["`wall_seconds`", f"**{c['wall_seconds']:.0f} s** of learning"]]
+    return "\n".join(markdown(["metric ([`metrics/correspondence.json`](../metrics/correspondence.json))",
+                               "value"], rows))
+
+
 def source_block() -> str:
     """The committed run's `train_source`: its score, steps, time and where the time went."""
     m = _committed_json("metrics/source.json")
@@ -192,6 +209,7 @@ BLOCKS: dict[str, tuple[Path, Callable[[], str]]] = {
     "evaluate": (Path("docs/evaluation.md"), evaluate_block),
     "stage-times": (Path("docs/reproduce.md"), stage_times_block),
     "source-run": (Path("docs/source-agent.md"), source_block),
+    "correspondence-run": (Path("docs/correspondence.md"), correspondence_block),
     "env-model-run": (Path("docs/env-model.md"), env_model_block),
     "finetune-run": (Path("docs/finetuning.md"), finetune_block),
     "zero-shot-breakout": (Path("docs/targets.md"), zero_shot_block("breakout")),
