@@ -188,10 +188,8 @@ def seeds_block() -> str:
 
 
 def ablation_block() -> str:
-    """exp1-fw and each of its ablation rows (ktrl.presets.ABLATED), from their snapshots."""
-    from ktrl.presets import ABLATED
-
-    return recipe_ablation_table(load_rows(), "exp1-fw", ABLATED)
+    """exp1-fw and each of its ablation rows (`exp1-fw-no-PART`), from their snapshots."""
+    return recipe_ablation_table(load_rows(), "exp1-fw")
 
 
 STRUCTURED_RUNS = ("affine-shift", "affine-zoom", "affine-rot90", "affint-rot90-invert-joint",

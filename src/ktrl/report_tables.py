@@ -181,17 +181,19 @@ def seeds_table(rows: list[dict[str, Any]], recipes: tuple[str, ...]) -> str:
     return "\n".join([*markdown(["experiment", "correspondence seed", *RUN_HEADER], cells), "", *summaries])
 
 
-def recipe_ablation_table(rows: list[dict[str, Any]], full: str, ablated: dict[str, tuple[str, ...]]) -> str:
-    """The recipe `full`, then each `full-no-PART` row that ran: the keys it set back to their
-    defaults (the value it ran with), and what the run gave."""
+def recipe_ablation_table(rows: list[dict[str, Any]], full: str) -> str:
+    """The recipe `full`, then each `full-no-PART` row that ran: the keys of the recipe it set back
+    to their defaults (with the value it ran), and what the run gave."""
     by_name = {r["name"]: r for r in rows}
-    cells = []
-    for part, keys in {"": (), **ablated}.items():
-        r = by_name.get(f"{full}-no-{part}" if part else full)
-        if r is None:
-            continue
-        undone = ", ".join(f"{k.split('.')[-1]}={r['full_params'].get(k)}" for k in keys) or "– (the recipe)"
-        cells.append([f"`{r['name']}`", undone, *_run_cells(r)])
+    if full not in by_name:
+        return ""
+    recipe = by_name[full]["params"]
+    cells = [[f"`{full}`", "– (the recipe)", *_run_cells(by_name[full])]]
+    for name in sorted(n for n in by_name if n.startswith(f"{full}-no-")):
+        r = by_name[name]
+        undone = [k for k in recipe if r["params"].get(k) != recipe[k]]
+        cells.append([f"`{name}`", ", ".join(f"{k.split('.')[-1]}={r['full_params'].get(k)}" for k in undone),
+                      *_run_cells(r)])
     return "\n".join(markdown(["experiment", "undone: back to the default", *RUN_HEADER], cells))
 
 
