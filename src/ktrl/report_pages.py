@@ -187,6 +187,12 @@ def seeds_block() -> str:
     return seeds_table(load_rows(), ("exp2-rr-fw", "exp1-fw-800"))
 
 
+def stop_seeds_block() -> str:
+    """The default over five correspondence seeds with the stop rule (the sweep `stop-seeds`), from
+    its points' snapshots."""
+    return seeds_table(load_rows(), ("stop-seeds",))
+
+
 def ablation_block() -> str:
     """exp1-fw and each of its ablation rows (`exp1-fw-no-PART`), from their snapshots."""
     return recipe_ablation_table(load_rows(), "exp1-fw")
@@ -213,6 +219,7 @@ BLOCKS: dict[str, tuple[Path, Callable[[], str]]] = {
     "zero-shot-breakout": (Path("docs/targets.md"), zero_shot_block("breakout")),
     "seeds": (Path("docs/correspondence.md"), seeds_block),
     "structured": (Path("docs/structured.md"), structured_block),
+    "stop-seeds": (Path("docs/sweeps.md"), stop_seeds_block),
     "ablation": (Path("docs/correspondence.md"), ablation_block),
 }
 
