@@ -18,7 +18,13 @@ from ktrl.errors import KtError
 from ktrl.evaluation import POLICIES, zero_shot_table
 from ktrl.io import atomic_path
 from ktrl.report_collect import METRICS, default_params, load_rows
-from ktrl.report_tables import finetune_table, named_runs_table, recipe_ablation_table, seeds_table
+from ktrl.report_tables import (
+    finetune_table,
+    named_runs_table,
+    recipe_ablation_table,
+    seeds_table,
+    transfer_score,
+)
 from ktrl.sweeps import interval
 from ktrl.tables import markdown
 
@@ -130,25 +136,20 @@ def finetune_block() -> str:
     return finetune_table(_committed_json("metrics/finetune.json"))
 
 
-def _transfer(r: dict) -> str:
-    e = r["evaluate"]
-    return f"{e['transfer_mean_reward']:.2f} ± {e['transfer_ci95']:.2f}"
-
-
 def headline_block() -> str:
     """README's headline numbers: the committed run, then the named experiments they summarise."""
     e, c = _committed_json("metrics/evaluate.json"), _committed_json("metrics/correspondence.json")
     f = _committed_json("metrics/finetune.json")
     runs = {r["name"]: r for r in load_rows()}
     rows = [["the default, `dvc repro` (rotated Pong, `rotation`)",
-             f"**{_transfer({'evaluate': e})}**, ratio {e['transfer_ratio']:.2f}; "
+             f"**{transfer_score(e)}**, ratio {e['transfer_ratio']:.2f}; "
              f"G_T kept at update {c['best_step']} after {c['wall_seconds']:.0f} s of learning",
              "[evaluation](docs/evaluation.md)"],
             ["fine-tuning through G_T against from scratch",
              f"`training_time_reduction` **{f['training_time_reduction']:.2f}**",
              "[fine-tuning](docs/finetuning.md)"],
             ["structured generators, " + ", ".join(f"`{n}`" for n in STRUCTURED_RUNS[:5]),
-             ", ".join(_transfer(runs[n]) for n in STRUCTURED_RUNS[:5] if n in runs),
+             ", ".join(transfer_score(runs[n]["evaluate"]) for n in STRUCTURED_RUNS[:5] if n in runs),
              "[structured](docs/structured.md#transfer-table)"]]
     for recipe in ("exp2-rr-fw", "exp1-fw-800"):
         scores = [r["evaluate"]["transfer_mean_reward"] for n, r in sorted(runs.items())

@@ -143,12 +143,17 @@ def _selection(r: dict[str, Any]) -> str:
     return f"{cell(c['best_eval_reward'])} ({games} games) at {c.get('best_step')}"
 
 
+def transfer_score(e: dict[str, Any], bold: bool = False) -> str:
+    """An `evaluate` metrics' transfer: mean ± 95% interval, to 2 decimals."""
+    mean = cell(e["transfer_mean_reward"], 2)
+    return f"{f'**{mean}**' if bold else mean} ± {cell(e['transfer_ci95'], 2)}"
+
+
 def _transfer(r: dict[str, Any]) -> tuple[str, str]:
     e = r.get("evaluate") or {}
     if not e:
         return "–", "–"
-    score = f"**{cell(e['transfer_mean_reward'], 2)}** ± {cell(e['transfer_ci95'], 2)}"
-    return score, cell(round(e["transfer_ratio"], 2) + 0.0, 2)  # + 0.0: no "-0.00"
+    return transfer_score(e, bold=True), cell(round(e["transfer_ratio"], 2) + 0.0, 2)  # + 0.0: no "-0.00"
 
 
 def _run_cells(r: dict[str, Any]) -> list[str]:
