@@ -22,6 +22,7 @@ from ktrl.report_tables import (
     finetune_table,
     named_runs_table,
     recipe_ablation_table,
+    seed_runs,
     seeds_table,
     transfer_score,
 )
@@ -140,7 +141,8 @@ def headline_block() -> str:
     """README's headline numbers: the committed run, then the named experiments they summarise."""
     e, c = _committed_json("metrics/evaluate.json"), _committed_json("metrics/correspondence.json")
     f = _committed_json("metrics/finetune.json")
-    runs = {r["name"]: r for r in load_rows()}
+    loaded = load_rows()
+    runs = {r["name"]: r for r in loaded}
     rows = [["the default, `dvc repro` (rotated Pong, `rotation`)",
              f"**{transfer_score(e)}**, ratio {e['transfer_ratio']:.2f}; "
              f"G_T kept at update {c['best_step']} after {c['wall_seconds']:.0f} s of learning",
@@ -152,8 +154,8 @@ def headline_block() -> str:
              ", ".join(transfer_score(runs[n]["evaluate"]) for n in STRUCTURED_RUNS[:5] if n in runs),
              "[structured](docs/structured.md#transfer-table)"]]
     for recipe in ("exp2-rr-fw", "exp1-fw-800"):
-        scores = [r["evaluate"]["transfer_mean_reward"] for n, r in sorted(runs.items())
-                  if (n == recipe or n.startswith(f"{recipe}-seed")) and r.get("evaluate")]
+        scores = [r["evaluate"]["transfer_mean_reward"] for r in seed_runs(loaded, recipe)
+                  if r.get("evaluate")]
         s = interval(scores)
         rows.append([f"the frame-wise ResNet, `{recipe}`, over {s['n']} correspondence seeds",
                      f"mean {s['mean']:.2f}, 95% interval [{s['ci95_low']:.2f}, {s['ci95_high']:.2f}]; "

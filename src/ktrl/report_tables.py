@@ -167,14 +167,18 @@ RUN_HEADER = ["updates", "stopped", "wall s", "selection score of the kept G_T",
               "ratio"]
 
 
+def seed_runs(rows: list[dict[str, Any]], recipe: str) -> list[dict[str, Any]]:
+    """The runs of `recipe` at each correspondence seed (`NAME`, `NAME-seedN`), by seed."""
+    return sorted((r for r in rows if r["name"] == recipe or r["name"].startswith(f"{recipe}-seed")),
+                  key=lambda r: r["full_params"].get("correspondence.seed_offset", 0))
+
+
 def seeds_table(rows: list[dict[str, Any]], recipes: tuple[str, ...]) -> str:
     """Each recipe at every correspondence seed it ran (`NAME`, `NAME-seedN`), then the mean over
     its seeds with a 95% interval of that mean (Student's t over seeds)."""
-    by_name = {r["name"]: r for r in rows}
     cells, summaries = [], []
     for recipe in recipes:
-        runs = sorted((r for n, r in by_name.items() if n == recipe or n.startswith(f"{recipe}-seed")),
-                      key=lambda r: r["full_params"].get("correspondence.seed_offset", 0))
+        runs = seed_runs(rows, recipe)
         cells += [[f"`{r['name']}`", str(r["full_params"].get("correspondence.seed_offset", 0)),
                    *_run_cells(r)] for r in runs]
         scores = [r["evaluate"]["transfer_mean_reward"] for r in runs if r.get("evaluate")]
