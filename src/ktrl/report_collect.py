@@ -203,6 +203,7 @@ def load_rows() -> list[dict[str, Any]]:
     source = METRICS / "source.json"
     if corr:
         rows.append({"name": "default (dvc repro)", "params": {k: params.get(k) for k in PARAM_KEYS},
+                     "full_params": params,
                      "source": json.loads(source.read_text()) if source.is_file() else None,
                      "source_ran": source.is_file(),
                      "source_curve": read_csv(METRICS / "plots/source_curve.csv"),

@@ -24,6 +24,8 @@ from ktrl.report_tables import (
     recipe_ablation_table,
     seed_runs,
     seeds_table,
+    source_seeds_table,
+    source_table,
     transfer_score,
 )
 from ktrl.sweeps import interval
@@ -118,6 +120,20 @@ def source_block() -> str:
             ["`env_seconds` / `act_seconds` / `learn_seconds`",
              " / ".join(f"{m[f'{k}_seconds']:,.0f}" for k in ("env", "act", "learn")) + " s"]]
     return "\n".join(markdown(["metric ([`metrics/source.json`](../metrics/source.json))", "value"], rows))
+
+
+SOURCE_SEEDS = ("default (dvc repro)", "src-seed1-ranges", "src-seed2-ranges")
+
+
+def source_seeds_block() -> str:
+    """Q_S at the defaults at seeds 0 (the committed run), 1 and 2, from their metrics."""
+    return source_seeds_table(load_rows(), SOURCE_SEEDS)
+
+
+def source_history_block() -> str:
+    """The source runs made before the game-seed ranges (their metrics have no `test_seed`)."""
+    return source_table([r for r in load_rows() if r["name"].startswith(("src-", "pipeline-seeds-"))
+                         and "test_seed" not in (r.get("source") or {})])
 
 
 def env_model_block() -> str:
@@ -216,6 +232,8 @@ BLOCKS: dict[str, tuple[Path, Callable[[], str]]] = {
     "evaluate": (Path("docs/evaluation.md"), evaluate_block),
     "stage-times": (Path("docs/reproduce.md"), stage_times_block),
     "source-run": (Path("docs/source-agent.md"), source_block),
+    "source-seeds": (Path("docs/source-agent.md"), source_seeds_block),
+    "source-history": (Path("docs/source-agent.md"), source_history_block),
     "correspondence-run": (Path("docs/correspondence.md"), correspondence_block),
     "env-model-run": (Path("docs/env-model.md"), env_model_block),
     "finetune-run": (Path("docs/finetuning.md"), finetune_block),

@@ -61,11 +61,22 @@ def results_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(markdown(header, cells))
 
 
+def _learning(curve: list[dict[str, str]]) -> tuple[str, str]:
+    """The best learning mean of a source curve at its step, and the last one."""
+    points = [(float(p["reward"]), int(p["step"])) for p in curve if p["reward"] != "nan"]
+    if not points:
+        return "–", "–"
+    best, at = max(points, key=lambda p: (p[0], -p[1]))
+    return f"{best:g} at {at / 1e6:.2f}M", f"{points[-1][0]:g}"
+
+
 def source_table(rows: list[dict[str, Any]]) -> str:
     """Every run that learnt its own Q_S: the params it changed, its agent steps, whether it
-    stopped early, its time, where the time went, and its 20-game evaluation."""
+    stopped early, its time, where the time went, its learning curve's best and last means (of
+    the last 20 learning games, a point every `source.curve_every` steps) and its 20-game
+    evaluation."""
     header = ["run", "params changed", "agent steps", "stopped early", "train s", "agent steps/s",
-              "env / act / learn s", "eval (20 games) ± std"]
+              "env / act / learn s", "best learning mean at", "last learning mean", "eval (20 games) ± std"]
     cells = []
     for r in rows:
         m = r.get("source") or {}
@@ -75,10 +86,38 @@ def source_table(rows: list[dict[str, Any]]) -> str:
                             if k not in PARAM_KEYS and v is not None) or "–"
         phases = (" / ".join(cell(m.get(f"{k}_seconds"), 0) for k in ("env", "act", "learn"))
                   if "env_seconds" in m else "–")
-        cells.append([r["name"], changed, cell(m.get("env_steps")), cell(m.get("stopped_early", False)),
+        cells.append([r["name"], changed, f"{m['env_steps']:,}", "yes" if m.get("stopped_early") else "no",
                       cell(m.get("train_seconds"), 0), cell(m.get("steps_per_second"), 0), phases,
-                      f"{cell(m.get('eval_mean_reward'))} ± {cell(m.get('eval_std_reward'))}"])
+                      *_learning(r.get("source_curve") or []),
+                      f"**{cell(m.get('eval_mean_reward'), 2)}** ± {cell(m.get('eval_std_reward'), 2)}"])
     return "\n".join(markdown(header, cells))
+
+
+def _stops(m: dict[str, Any]) -> str:
+    """A run's stop evaluations: each one's score at its step, over how many games."""
+    stops = m.get("stop_evaluations") or []
+    return "; ".join(f"{s['score']:g} at {s['step'] / 1e6:.2f}M ({s['games']})" for s in stops) or "none"
+
+
+def source_seeds_table(rows: list[dict[str, Any]], names: tuple[str, ...]) -> str:
+    """The runs `names` (those collected) as Q_S at one seed each: its steps, stop evaluations,
+    time and 20-game test score; then the mean over the seeds with a 95% interval of that mean."""
+    by_name = {r["name"]: r for r in rows}
+    runs = [by_name[n] for n in names if (by_name.get(n) or {}).get("source")]
+    cells = [[f"`{r['name']}`", str(r["full_params"].get("seed")), f"{r['source']['env_steps']:,}",
+              "yes" if r["source"].get("stopped_early") else "no (the budget)", _stops(r["source"]),
+              cell(r["source"]["train_seconds"] / 60, 1), cell(r["source"]["steps_per_second"], 0),
+              f"{r['source']['test_seed']:,}",
+              f"**{cell(r['source']['eval_mean_reward'], 2)}** ± {cell(r['source']['eval_std_reward'], 2)}"]
+             for r in runs]
+    header = ["run", "seed", "agent steps", "stopped", "stop evaluations: score at step (games)",
+              "train min", "agent steps/s", "first test seed", "eval (20 games) ± std"]
+    lines = markdown(header, cells)
+    if len(runs) > 1:
+        s = interval([r["source"]["eval_mean_reward"] for r in runs])
+        lines += ["", f"Over {s['n']} seeds: mean **{s['mean']:.2f}**, 95% interval of the mean "
+                      f"[{s['ci95_low']:.2f}, {s['ci95_high']:.2f}], from {s['min']:.2f} to {s['max']:.2f}."]
+    return "\n".join(lines)
 
 
 def _option(key: str, value: Any) -> str:
