@@ -19,6 +19,7 @@ from ktrl.evaluation import POLICIES, zero_shot_table
 from ktrl.io import atomic_path
 from ktrl.report_collect import METRICS, default_params, load_rows
 from ktrl.report_tables import (
+    ablation_seeds_table,
     finetune_table,
     named_runs_table,
     recipe_ablation_table,
@@ -217,6 +218,11 @@ def ablation_block() -> str:
     return recipe_ablation_table(load_rows(), "exp1-fw")
 
 
+def ablation_seeds_block() -> str:
+    """exp1-fw and its ablation rows over the correspondence seeds they ran, from their snapshots."""
+    return ablation_seeds_table(load_rows(), "exp1-fw")
+
+
 STRUCTURED_RUNS = ("affine-shift", "affine-zoom", "affine-rot90", "affint-rot90-invert-joint",
                    "intensity-invert", "affine-shift-staged", "affine-zoom-staged")
 
@@ -242,6 +248,7 @@ BLOCKS: dict[str, tuple[Path, Callable[[], str]]] = {
     "structured": (Path("docs/structured.md"), structured_block),
     "stop-seeds": (Path("docs/sweeps.md"), stop_seeds_block),
     "ablation": (Path("docs/correspondence.md"), ablation_block),
+    "ablation-seeds": (Path("docs/correspondence.md"), ablation_seeds_block),
 }
 
 

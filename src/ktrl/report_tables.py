@@ -229,6 +229,12 @@ def seeds_table(rows: list[dict[str, Any]], recipes: tuple[str, ...]) -> str:
     return "\n".join([*markdown(["experiment", "correspondence seed", *RUN_HEADER], cells), "", *summaries])
 
 
+def _ablation_names(rows: list[dict[str, Any]], full: str) -> list[str]:
+    """`full`'s ablation rows (`full-no-PART`) at their first seed, sorted."""
+    return sorted(r["name"] for r in rows
+                  if r["name"].startswith(f"{full}-no-") and "-seed" not in r["name"][len(full):])
+
+
 def recipe_ablation_table(rows: list[dict[str, Any]], full: str) -> str:
     """The recipe `full`, then each `full-no-PART` row that ran: the keys of the recipe it set back
     to their defaults (with the value it ran), and what the run gave."""
@@ -237,12 +243,31 @@ def recipe_ablation_table(rows: list[dict[str, Any]], full: str) -> str:
         return ""
     recipe = by_name[full]["params"]
     cells = [[f"`{full}`", "– (the recipe)", *_run_cells(by_name[full])]]
-    for name in sorted(n for n in by_name if n.startswith(f"{full}-no-")):
+    for name in _ablation_names(rows, full):
         r = by_name[name]
         undone = [k for k in recipe if r["params"].get(k) != recipe[k]]
         cells.append([f"`{name}`", ", ".join(f"{k.split('.')[-1]}={r['full_params'].get(k)}" for k in undone),
                       *_run_cells(r)])
     return "\n".join(markdown(["experiment", "undone: back to the default", *RUN_HEADER], cells))
+
+
+def ablation_seeds_table(rows: list[dict[str, Any]], full: str) -> str:
+    """The recipe `full` and each of its ablation rows that ran at more than one correspondence
+    seed (`NAME-seedN`): the test transfer and updates at each seed, the mean over the seeds with
+    a 95% interval of that mean."""
+    cells = []
+    for name in (full, *_ablation_names(rows, full)):
+        runs = [r for r in seed_runs(rows, name) if r.get("evaluate")]
+        if len(runs) < 2:
+            continue
+        s = interval([r["evaluate"]["transfer_mean_reward"] for r in runs])
+        at_seeds = ", ".join(f"{r['full_params'].get('correspondence.seed_offset', 0)}: "
+                             f"{r['evaluate']['transfer_mean_reward']:.2f} "
+                             f"({(r.get('correspondence') or {}).get('steps')})" for r in runs)
+        mean = f"**{s['mean']:.2f}** [{s['ci95_low']:.2f}, {s['ci95_high']:.2f}]"
+        cells.append([f"`{name}`", at_seeds, mean, f"{s['min']:.2f}"])
+    header = ["experiment", "seed: test transfer (updates)", "mean [95% interval]", "lowest"]
+    return "\n".join(markdown(header, cells)) if cells else ""
 
 
 def _found(c: dict[str, Any]) -> str:
