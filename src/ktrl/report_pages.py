@@ -207,10 +207,12 @@ def seeds_block() -> str:
     return seeds_table(load_rows(), ("exp2-rr-fw", "exp1-fw-800"))
 
 
-def stop_seeds_block() -> str:
-    """The default over five correspondence seeds with the stop rule (the sweep `stop-seeds`), from
-    its points' snapshots."""
-    return seeds_table(load_rows(), ("stop-seeds",))
+def sweep_block(name: str, key: str = "correspondence.seed_offset") -> Callable[[], str]:
+    """A seeds sweep `name` from its points' snapshots (`NAME-KEY_N`), by the seed key it set."""
+    def render() -> str:
+        return seeds_table(load_rows(), (name,), key)
+
+    return render
 
 
 def ablation_block() -> str:
@@ -246,7 +248,10 @@ BLOCKS: dict[str, tuple[Path, Callable[[], str]]] = {
     "zero-shot-breakout": (Path("docs/targets.md"), zero_shot_block("breakout")),
     "seeds": (Path("docs/correspondence.md"), seeds_block),
     "structured": (Path("docs/structured.md"), structured_block),
-    "stop-seeds": (Path("docs/sweeps.md"), stop_seeds_block),
+    "stop-seeds": (Path("docs/sweeps.md"), sweep_block("stop-seeds")),
+    "seeds-sweep": (Path("docs/sweeps.md"), sweep_block("seeds")),
+    "seeds120-sweep": (Path("docs/sweeps.md"), sweep_block("seeds120")),
+    "pipeline-seeds-sweep": (Path("docs/sweeps.md"), sweep_block("pipeline-seeds", "seed")),
     "ablation": (Path("docs/correspondence.md"), ablation_block),
     "ablation-seeds": (Path("docs/correspondence.md"), ablation_seeds_block),
 }

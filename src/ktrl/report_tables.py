@@ -179,7 +179,7 @@ def _selection(r: dict[str, Any]) -> str:
     c, games = r.get("correspondence") or {}, r.get("full_params", {}).get("correspondence.eval_games")
     if c.get("best_eval_reward") is None:
         return "–"
-    return f"{cell(c['best_eval_reward'])} ({games} games) at {c.get('best_step')}"
+    return f"{cell(c['best_eval_reward'])}{f' ({games} games)' if games else ''} at {c.get('best_step')}"
 
 
 def transfer_score(e: dict[str, Any], bold: bool = False) -> str:
@@ -206,27 +206,45 @@ RUN_HEADER = ["updates", "stopped", "wall s", "selection score of the kept G_T",
               "ratio"]
 
 
-def seed_runs(rows: list[dict[str, Any]], recipe: str) -> list[dict[str, Any]]:
-    """The runs of `recipe` at each correspondence seed (`NAME`, `NAME-seedN`), by seed."""
+def _param(r: dict[str, Any], key: str) -> Any:
+    """A run's value of `key`: from all its params, or (a snapshot made before they were kept)
+    from those it changed; 0 where neither has it (every seed key defaults to 0)."""
+    return (r.get("full_params") or r["params"]).get(key) or 0
+
+
+def seed_runs(rows: list[dict[str, Any]], recipe: str, key: str = "correspondence.seed_offset"
+              ) -> list[dict[str, Any]]:
+    """The runs of `recipe` at each seed of `key` (`NAME`, `NAME-seedN`), by seed."""
     return sorted((r for r in rows if r["name"] == recipe or r["name"].startswith(f"{recipe}-seed")),
-                  key=lambda r: r["full_params"].get("correspondence.seed_offset", 0))
+                  key=lambda r: _param(r, key))
 
 
-def seeds_table(rows: list[dict[str, Any]], recipes: tuple[str, ...]) -> str:
-    """Each recipe at every correspondence seed it ran (`NAME`, `NAME-seedN`), then the mean over
-    its seeds with a 95% interval of that mean (Student's t over seeds)."""
+def _evaluations(r: dict[str, Any]) -> str:
+    """The learner's selection scores at its evaluations, in order."""
+    return ", ".join(f"{float(p['eval_reward']):g}" for p in r.get("eval_curve") or []) or "–"
+
+
+SEED_KEYS = {"correspondence.seed_offset": "correspondence seed", "seed": "seed"}
+
+
+def seeds_table(rows: list[dict[str, Any]], recipes: tuple[str, ...],
+                key: str = "correspondence.seed_offset") -> str:
+    """Each recipe at every seed of `key` it ran (`NAME`, `NAME-seedN`): what the run gave, its
+    selection scores and what G_T found; then the mean over its seeds with a 95% interval of that
+    mean (Student's t over seeds)."""
     cells, summaries = [], []
     for recipe in recipes:
-        runs = seed_runs(rows, recipe)
-        cells += [[f"`{r['name']}`", str(r["full_params"].get("correspondence.seed_offset", 0)),
-                   *_run_cells(r)] for r in runs]
+        runs = seed_runs(rows, recipe, key)
+        cells += [[f"`{r['name']}`", str(_param(r, key)), *_run_cells(r), _evaluations(r),
+                   _found(r.get("correspondence") or {})] for r in runs]
         scores = [r["evaluate"]["transfer_mean_reward"] for r in runs if r.get("evaluate")]
         if len(scores) > 1:
             s = interval(scores)
             summaries.append(f"- `{recipe}` over {s['n']} seeds: mean **{s['mean']:.2f}**, 95% interval "
                              f"of the mean [{s['ci95_low']:.2f}, {s['ci95_high']:.2f}], "
                              f"from {s['min']:.2f} to {s['max']:.2f}")
-    return "\n".join([*markdown(["experiment", "correspondence seed", *RUN_HEADER], cells), "", *summaries])
+    header = ["experiment", SEED_KEYS[key], *RUN_HEADER, "selection scores at each evaluation", "G_T found"]
+    return "\n".join([*markdown(header, cells), "", *summaries])
 
 
 def _ablation_names(rows: list[dict[str, Any]], full: str) -> list[str]:
@@ -273,6 +291,8 @@ def ablation_seeds_table(rows: list[dict[str, Any]], full: str) -> str:
 def _found(c: dict[str, Any]) -> str:
     """What a structured G_T learned: its affine matrix, and how many pixels the true inverse's are."""
     parts = []
+    if c.get("angle_degrees") is not None:
+        parts.append(f"angle {c['angle_degrees']:+.1f}°")
     if c.get("affine_theta"):
         parts.append("theta " + "; ".join(" ".join(f"{v:g}" for v in row) for row in c["affine_theta"]))
     if c.get("intensity_levels"):
