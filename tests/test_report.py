@@ -250,3 +250,35 @@ def test_a_page_without_its_markers_is_one_line(tmp_path):
     page.write_text("a\n<!-- evaluate:start -->\nold\n<!-- evaluate:end -->\nb\n")
     write_block(page, "evaluate", "new")
     assert page.read_text() == "a\n<!-- evaluate:start -->\nnew\n<!-- evaluate:end -->\nb\n"
+
+
+def _seed_run(name, offset, transfer, steps=200):
+    return {"name": name, "params": {}, "full_params": {"correspondence.seed_offset": offset},
+            "correspondence": {"steps": steps}, "evaluate": {"transfer_mean_reward": transfer}}
+
+
+def test_ablation_over_seeds_has_one_row_per_part_that_ran_at_several_seeds():
+    rows = [_seed_run("r", 0, 19.0), _seed_run("r-seed1", 1, 17.0, 400), _seed_run("r-seed2", 2, 18.0),
+            _seed_run("r-no-a", 0, 10.0), _seed_run("r-no-a-seed1", 1, 12.0),
+            _seed_run("r-no-b", 0, 5.0)]  # one seed only: no row
+    assert report_tables._ablation_names(rows, "r") == ["r-no-a", "r-no-b"]
+    lines = report_tables.ablation_seeds_table(rows, "r").splitlines()
+    assert lines[2:] == ["| `r` | 0: 19.00 (200), 1: 17.00 (400), 2: 18.00 (200) | **18.00** [15.52, 20.48] | 17.00 |",
+                         "| `r-no-a` | 0: 10.00 (200), 1: 12.00 (200) | **11.00** [-1.71, 23.71] | 10.00 |"]
+
+
+def test_source_tables_read_the_learning_curve_and_the_stop_evaluations():
+    curve = [{"step": "20000", "reward": "nan"}, {"step": "40000", "reward": "18.5"},
+             {"step": "60000", "reward": "17.0"}]
+    assert report_tables._learning(curve) == ("18.5 at 0.04M", "17")
+    assert report_tables._learning([]) == ("–", "–")
+    source = {"env_steps": 1_000_000, "stopped_early": True, "train_seconds": 600.0,
+              "steps_per_second": 1500.0, "test_seed": 20_000_000, "eval_mean_reward": 19.0,
+              "eval_std_reward": 1.0, "stop_evaluations": [{"step": 900_000, "score": 16.5, "games": 10},
+                                                           {"step": 1_000_000, "score": 18.2, "games": 10}]}
+    rows = [{"name": n, "full_params": {"seed": s}, "source": {**source, "eval_mean_reward": v}}
+            for n, s, v in (("a", 0, 19.0), ("b", 1, 18.0))]
+    lines = report_tables.source_seeds_table(rows, ("a", "b", "absent")).splitlines()
+    assert lines[2] == ("| `a` | 0 | 1,000,000 | yes | 16.5 at 0.90M (10); 18.2 at 1.00M (10) | 10.0 | 1500 "
+                        "| 20,000,000 | **19.00** ± 1.00 |")
+    assert len(lines) == 6 and lines[5].startswith("Over 2 seeds: mean **18.50**")
