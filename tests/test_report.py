@@ -263,7 +263,8 @@ def test_ablation_over_seeds_has_one_row_per_part_that_ran_at_several_seeds():
             _seed_run("r-no-b", 0, 5.0)]  # one seed only: no row
     assert report_tables._ablation_names(rows, "r") == ["r-no-a", "r-no-b"]
     lines = report_tables.ablation_seeds_table(rows, "r").splitlines()
-    assert lines[2:] == ["| `r` | 0: 19.00 (200), 1: 17.00 (400), 2: 18.00 (200) | **18.00** [15.52, 20.48] | 17.00 |",
+    assert lines[2:] == ["| `r` | 0: 19.00 (200), 1: 17.00 (400), 2: 18.00 (200) | **18.00** [15.52, 20.48] "
+                         "| 17.00 |",
                          "| `r-no-a` | 0: 10.00 (200), 1: 12.00 (200) | **11.00** [-1.71, 23.71] | 10.00 |"]
 
 
