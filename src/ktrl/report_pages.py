@@ -178,6 +178,15 @@ def headline_block() -> str:
                      f"mean {s['mean']:.2f}, 95% interval [{s['ci95_low']:.2f}, {s['ci95_high']:.2f}]; "
                      + ", ".join(f"{v:.2f}" for v in scores),
                      "[correspondence](docs/correspondence.md#on-the-seed-ranges-three-seeds-of-the-resnet-arm)"])
+    sources = [runs[n] for n in SOURCE_SEEDS if (runs.get(n) or {}).get("source")]
+    if len(sources) > 1:
+        scores = [r["source"]["eval_mean_reward"] for r in sources]
+        s = interval(scores)
+        seeds = ", ".join(str(r["full_params"].get("seed")) for r in sources)
+        rows.append([f"the source agent Q_S at the defaults, seeds {seeds} (20 test games each)",
+                     f"mean {s['mean']:.2f}, 95% interval [{s['ci95_low']:.2f}, {s['ci95_high']:.2f}]; "
+                     + ", ".join(f"{v:.2f}" for v in scores),
+                     "[source agent](docs/source-agent.md#the-defaults-at-seeds-0-1-and-2)"])
     if "breakout" in runs:
         b = runs["breakout"]["source"]
         zero = json.loads((METRICS / "zero_shot" / "breakout.json").read_text())["scores"]
