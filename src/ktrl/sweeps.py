@@ -27,6 +27,7 @@ EXPERIMENTS = Path("metrics/experiments")
 # source agent's appear where a point learnt its own Q_S (a seed of the whole pipeline, a sweep of
 # train_source); a table shows the columns that some point of it reports.
 SUMMARY = (("evaluate", "transfer_mean_reward", "transfer (30 games)"),
+           ("correspondence", "steps", "updates"),
            ("correspondence", "best_eval_reward", "best eval"),
            ("correspondence", "final_eval_reward", "final eval"),
            ("correspondence", "wall_seconds", "correspondence wall s"),
