@@ -283,3 +283,12 @@ def test_source_tables_read_the_learning_curve_and_the_stop_evaluations():
     assert lines[2] == ("| `a` | 0 | 1,000,000 | yes | 16.5 at 0.90M (10); 18.2 at 1.00M (10) | 10.0 | 1500 "
                         "| 20,000,000 | **19.00** ± 1.00 |")
     assert len(lines) == 6 and lines[5].startswith("Over 2 seeds: mean **18.50**")
+
+
+def test_a_recipe_s_seed_runs_are_its_name_and_a_seed_suffix_only():
+    assert report_tables.at_a_seed("seeds-seed_offset3", "seeds")
+    assert report_tables.at_a_seed("exp1-fw-seed2", "exp1-fw")
+    assert report_tables.at_a_seed("exp1-fw", "exp1-fw")
+    for other in ("seeds120-seed_offset0", "stop-seeds-seed_offset0", "exp1-fw-800-seed1",
+                  "exp1-fw-no-feature"):
+        assert not report_tables.at_a_seed(other, "seeds") and not report_tables.at_a_seed(other, "exp1-fw")

@@ -154,6 +154,13 @@ def finetune_block() -> str:
     return finetune_table(_committed_json("metrics/finetune.json"))
 
 
+def _per_seed(scores: list[float]) -> str:
+    """A headline cell: the mean over seeds, its 95% interval, then each seed's score."""
+    s = interval(scores)
+    return (f"mean {s['mean']:.2f}, 95% interval [{s['ci95_low']:.2f}, {s['ci95_high']:.2f}]; "
+            + ", ".join(f"{v:.2f}" for v in scores))
+
+
 def headline_block() -> str:
     """README's headline numbers: the committed run, then the named experiments they summarise."""
     e, c = _committed_json("metrics/evaluate.json"), _committed_json("metrics/correspondence.json")
@@ -173,19 +180,14 @@ def headline_block() -> str:
     for recipe in ("exp2-rr-fw", "exp1-fw-800"):
         scores = [r["evaluate"]["transfer_mean_reward"] for r in seed_runs(loaded, recipe)
                   if r.get("evaluate")]
-        s = interval(scores)
-        rows.append([f"the frame-wise ResNet, `{recipe}`, over {s['n']} correspondence seeds",
-                     f"mean {s['mean']:.2f}, 95% interval [{s['ci95_low']:.2f}, {s['ci95_high']:.2f}]; "
-                     + ", ".join(f"{v:.2f}" for v in scores),
+        rows.append([f"the frame-wise ResNet, `{recipe}`, over {len(scores)} correspondence seeds",
+                     _per_seed(scores),
                      "[correspondence](docs/correspondence.md#on-the-seed-ranges-three-seeds-of-the-resnet-arm)"])
     sources = [runs[n] for n in SOURCE_SEEDS if (runs.get(n) or {}).get("source")]
     if len(sources) > 1:
-        scores = [r["source"]["eval_mean_reward"] for r in sources]
-        s = interval(scores)
         seeds = ", ".join(str(r["full_params"].get("seed")) for r in sources)
         rows.append([f"the source agent Q_S at the defaults, seeds {seeds} (20 test games each)",
-                     f"mean {s['mean']:.2f}, 95% interval [{s['ci95_low']:.2f}, {s['ci95_high']:.2f}]; "
-                     + ", ".join(f"{v:.2f}" for v in scores),
+                     _per_seed([r["source"]["eval_mean_reward"] for r in sources]),
                      "[source agent](docs/source-agent.md#the-defaults-at-seeds-0-1-and-2)"])
     if "breakout" in runs:
         b = runs["breakout"]["source"]

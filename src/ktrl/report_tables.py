@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import math
+import re
 from typing import Any
 
 from ktrl.report_collect import METRICS, PARAM_KEYS, game_of, of_default_game
@@ -61,9 +63,17 @@ def results_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(markdown(header, cells))
 
 
+def over_seeds(scores: list[float]) -> str:
+    """The mean of `scores` (one per seed) with the 95% interval of that mean (Student's t over
+    seeds), and their range."""
+    s = interval(scores)
+    return (f"mean **{s['mean']:.2f}**, 95% interval of the mean "
+            f"[{s['ci95_low']:.2f}, {s['ci95_high']:.2f}], from {s['min']:.2f} to {s['max']:.2f}")
+
+
 def _learning(curve: list[dict[str, str]]) -> tuple[str, str]:
     """The best learning mean of a source curve at its step, and the last one."""
-    points = [(float(p["reward"]), int(p["step"])) for p in curve if p["reward"] != "nan"]
+    points = [(float(p["reward"]), int(p["step"])) for p in curve if not math.isnan(float(p["reward"]))]
     if not points:
         return "–", "–"
     best, at = max(points, key=lambda p: (p[0], -p[1]))
@@ -86,7 +96,8 @@ def source_table(rows: list[dict[str, Any]]) -> str:
                             if k not in PARAM_KEYS and v is not None) or "–"
         phases = (" / ".join(cell(m.get(f"{k}_seconds"), 0) for k in ("env", "act", "learn"))
                   if "env_seconds" in m else "–")
-        cells.append([r["name"], changed, f"{m['env_steps']:,}", "yes" if m.get("stopped_early") else "no",
+        stopped = "yes" if m.get("stopped_early") else "no"
+        cells.append([r["name"], changed, f"{m.get('env_steps', 0):,}", stopped,
                       cell(m.get("train_seconds"), 0), cell(m.get("steps_per_second"), 0), phases,
                       *_learning(r.get("source_curve") or []),
                       f"**{cell(m.get('eval_mean_reward'), 2)}** ± {cell(m.get('eval_std_reward'), 2)}"])
@@ -104,8 +115,8 @@ def source_seeds_table(rows: list[dict[str, Any]], names: tuple[str, ...]) -> st
     time and 20-game test score; then the mean over the seeds with a 95% interval of that mean."""
     by_name = {r["name"]: r for r in rows}
     runs = [by_name[n] for n in names if (by_name.get(n) or {}).get("source")]
-    cells = [[f"`{r['name']}`", str(r["full_params"].get("seed")), f"{r['source']['env_steps']:,}",
-              "yes" if r["source"].get("stopped_early") else "no (the budget)", _stops(r["source"]),
+    cells = [[f"`{r['name']}`", str(_param(r, "seed")), f"{r['source']['env_steps']:,}",
+              "yes" if r["source"].get("stopped_early") else "no", _stops(r["source"]),
               cell(r["source"]["train_seconds"] / 60, 1), cell(r["source"]["steps_per_second"], 0),
               f"{r['source']['test_seed']:,}",
               f"**{cell(r['source']['eval_mean_reward'], 2)}** ± {cell(r['source']['eval_std_reward'], 2)}"]
@@ -114,9 +125,8 @@ def source_seeds_table(rows: list[dict[str, Any]], names: tuple[str, ...]) -> st
               "train min", "agent steps/s", "first test seed", "eval (20 games) ± std"]
     lines = markdown(header, cells)
     if len(runs) > 1:
-        s = interval([r["source"]["eval_mean_reward"] for r in runs])
-        lines += ["", f"Over {s['n']} seeds: mean **{s['mean']:.2f}**, 95% interval of the mean "
-                      f"[{s['ci95_low']:.2f}, {s['ci95_high']:.2f}], from {s['min']:.2f} to {s['max']:.2f}."]
+        scores = [r["source"]["eval_mean_reward"] for r in runs]
+        lines += ["", f"Over {len(runs)} seeds: {over_seeds(scores)}."]
     return "\n".join(lines)
 
 
@@ -212,11 +222,16 @@ def _param(r: dict[str, Any], key: str) -> Any:
     return (r.get("full_params") or r["params"]).get(key) or 0
 
 
+def at_a_seed(name: str, recipe: str) -> bool:
+    """Whether the run `name` is `recipe` at some seed: `NAME`, `NAME-seedN` (a named experiment)
+    or `NAME-seed_offsetN` / `NAME-seedN` (a sweep's point)."""
+    return re.fullmatch(rf"{re.escape(recipe)}(-seed(_offset)?\d+)?", name) is not None
+
+
 def seed_runs(rows: list[dict[str, Any]], recipe: str, key: str = "correspondence.seed_offset"
               ) -> list[dict[str, Any]]:
-    """The runs of `recipe` at each seed of `key` (`NAME`, `NAME-seedN`), by seed."""
-    return sorted((r for r in rows if r["name"] == recipe or r["name"].startswith(f"{recipe}-seed")),
-                  key=lambda r: _param(r, key))
+    """The runs of `recipe` at each seed of `key`, by seed."""
+    return sorted((r for r in rows if at_a_seed(r["name"], recipe)), key=lambda r: _param(r, key))
 
 
 def _evaluations(r: dict[str, Any]) -> str:
@@ -239,10 +254,7 @@ def seeds_table(rows: list[dict[str, Any]], recipes: tuple[str, ...],
                    _found(r.get("correspondence") or {})] for r in runs]
         scores = [r["evaluate"]["transfer_mean_reward"] for r in runs if r.get("evaluate")]
         if len(scores) > 1:
-            s = interval(scores)
-            summaries.append(f"- `{recipe}` over {s['n']} seeds: mean **{s['mean']:.2f}**, 95% interval "
-                             f"of the mean [{s['ci95_low']:.2f}, {s['ci95_high']:.2f}], "
-                             f"from {s['min']:.2f} to {s['max']:.2f}")
+            summaries.append(f"- `{recipe}` over {len(scores)} seeds: {over_seeds(scores)}")
     header = ["experiment", SEED_KEYS[key], *RUN_HEADER, "selection scores at each evaluation", "G_T found"]
     return "\n".join([*markdown(header, cells), "", *summaries])
 
@@ -250,7 +262,7 @@ def seeds_table(rows: list[dict[str, Any]], recipes: tuple[str, ...],
 def _ablation_names(rows: list[dict[str, Any]], full: str) -> list[str]:
     """`full`'s ablation rows (`full-no-PART`) at their first seed, sorted."""
     return sorted(r["name"] for r in rows
-                  if r["name"].startswith(f"{full}-no-") and "-seed" not in r["name"][len(full):])
+                  if r["name"].startswith(f"{full}-no-") and not re.search(r"-seed(_offset)?\d+$", r["name"]))
 
 
 def recipe_ablation_table(rows: list[dict[str, Any]], full: str) -> str:
@@ -279,13 +291,14 @@ def ablation_seeds_table(rows: list[dict[str, Any]], full: str) -> str:
         if len(runs) < 2:
             continue
         s = interval([r["evaluate"]["transfer_mean_reward"] for r in runs])
-        at_seeds = ", ".join(f"{r['full_params'].get('correspondence.seed_offset', 0)}: "
+        at_seeds = ", ".join(f"{_param(r, 'correspondence.seed_offset')}: "
                              f"{r['evaluate']['transfer_mean_reward']:.2f} "
-                             f"({(r.get('correspondence') or {}).get('steps')})" for r in runs)
+                             f"({cell((r.get('correspondence') or {}).get('steps'))})" for r in runs)
         mean = f"**{s['mean']:.2f}** [{s['ci95_low']:.2f}, {s['ci95_high']:.2f}]"
         cells.append([f"`{name}`", at_seeds, mean, f"{s['min']:.2f}"])
     header = ["experiment", "seed: test transfer (updates)", "mean [95% interval]", "lowest"]
-    return "\n".join(markdown(header, cells)) if cells else ""
+    return ("\n".join(markdown(header, cells)) if cells
+            else f"(No row of `{full}` has run at more than one correspondence seed.)")
 
 
 def _found(c: dict[str, Any]) -> str:
