@@ -177,7 +177,7 @@ def headline_block() -> str:
             ["structured generators, " + ", ".join(f"`{n}`" for n in STRUCTURED_RUNS[:5]),
              ", ".join(transfer_score(runs[n]["evaluate"]) for n in STRUCTURED_RUNS[:5] if n in runs),
              "[structured](docs/structured.md#transfer-table)"]]
-    for recipe in ("exp2-rr-fw", "exp1-fw-800"):
+    for recipe in ("exp2-rr-fw", "exp1-fw", "exp1-fw-800"):
         scores = [r["evaluate"]["transfer_mean_reward"] for r in seed_runs(loaded, recipe)
                   if r.get("evaluate")]
         rows.append([f"the frame-wise ResNet, `{recipe}`, over {len(scores)} correspondence seeds",
@@ -215,7 +215,7 @@ def zero_shot_block(game: str) -> Callable[[], str]:
 
 def seeds_block() -> str:
     """The ResNet recipes at each correspondence seed, from their snapshots in metrics/experiments/."""
-    return seeds_table(load_rows(), ("exp2-rr-fw", "exp1-fw-800"))
+    return seeds_table(load_rows(), ("exp2-rr-fw", "exp1-fw", "exp1-fw-800"))
 
 
 def sweep_block(name: str, key: str = "correspondence.seed_offset") -> Callable[[], str]:
