@@ -219,7 +219,8 @@ def seeds_block() -> str:
 
 
 def sweep_block(name: str, key: str = "correspondence.seed_offset") -> Callable[[], str]:
-    """A seeds sweep `name` from its points' snapshots (`NAME-KEY_N`), by the seed key it set."""
+    """A seeds sweep `name` from its points' snapshots (`NAME-seed_offsetN`, `NAME-seedN`), by the
+    seed key it set."""
     def render() -> str:
         return seeds_table(load_rows(), (name,), key)
 
