@@ -88,9 +88,10 @@ def test_report_renders_figures_and_the_readme_table(tmp_path, monkeypatch):
         "correspondence": None, "evaluate": None, "eval_curve": []}))
     report.main([])
     results = (m / "results.md").read_text()
-    assert "| default (dvc repro) | – | 2000896 | False | 1204 | 1662 | – | 19.5 ± 1.3 |" in results
-    assert ("| src-fast | source.stop_every=50000 | 1200128 | True | 800 | 1500 | 300 / 100 / 390 "
-            "| 18.4 ± 2.0 |") in results
+    assert ("| default (dvc repro) | – | 2,000,896 | no | 1204 | 1662 | – | -15 at 0.00M | -15 "
+            "| **19.50** ± 1.30 |") in results
+    assert ("| src-fast | source.stop_every=50000 | 1,200,128 | yes | 800 | 1500 | 300 / 100 / 390 "
+            "| -5 at 0.00M | -5 | **18.40** ± 2.00 |") in results
     assert "| src-fast | pong |" not in results  # a run of train_source alone has no correspondence row
     for name in ("finetune_curves.png", "correspondence_eval.png", "source_curve.png",
                  "cartpole_correspondence_eval.png", "cartpole_finetune_curves.png",

@@ -126,9 +126,19 @@ def source_block() -> str:
 SOURCE_SEEDS = ("default (dvc repro)", "src-seed1-ranges", "src-seed2-ranges")
 
 
+def _source_seed_runs() -> list[dict]:
+    """Q_S at the defaults at each seed that ran: the committed run (metrics/source.json as
+    dvc.lock records it, at params.yaml's seed), then the named experiments of SOURCE_SEEDS."""
+    committed = {"name": SOURCE_SEEDS[0], "full_params": default_params(),
+                 "source": _committed_json("metrics/source.json")}
+    runs = {r["name"]: r for r in load_rows()} | {committed["name"]: committed}
+    return [runs[n] for n in SOURCE_SEEDS if (runs.get(n) or {}).get("source")]
+
+
 def source_seeds_block() -> str:
     """Q_S at the defaults at seeds 0 (the committed run), 1 and 2, from their metrics."""
-    return source_seeds_table(load_rows(), SOURCE_SEEDS)
+    runs = _source_seed_runs()
+    return source_seeds_table(runs, tuple(r["name"] for r in runs))
 
 
 def source_history_block() -> str:
@@ -183,7 +193,7 @@ def headline_block() -> str:
         rows.append([f"the frame-wise ResNet, `{recipe}`, over {len(scores)} correspondence seeds",
                      _per_seed(scores),
                      "[correspondence](docs/correspondence.md#on-the-seed-ranges-three-seeds-of-the-resnet-arm)"])
-    sources = [runs[n] for n in SOURCE_SEEDS if (runs.get(n) or {}).get("source")]
+    sources = _source_seed_runs()
     if len(sources) > 1:
         seeds = ", ".join(str(r["full_params"].get("seed")) for r in sources)
         rows.append([f"the source agent Q_S at the defaults, seeds {seeds} (20 test games each)",
