@@ -22,7 +22,15 @@ def test_every_preset_is_a_valid_run_of_the_params(name):
     params = preset_params(name, ROOT / "params.yaml")
     assert flags(name) and all(f.startswith("-S ") for f in flags(name))
     if name.startswith("exp") and "-no-" not in name:
-        assert params.correspondence.framewise and params.memory.source_epsilon == 1.0
+        assert params.correspondence.framewise
+        assert params.memory.source_epsilon == (0.05 if name.endswith("-simple") else 1.0)
+
+
+def test_the_simpler_recipe_is_the_recipe_with_m_s_from_q_s_play():
+    for name in ("exp1-fw", "exp2-rr-fw"):
+        assert PRESETS[f"{name}-simple"] == {k: v for k, v in PRESETS[name].items()
+                                             if k != "memory.source_epsilon"}
+    assert PRESETS["exp1-fw-simple"] == PRESETS["exp1-fw-no-random-ms"]
 
 
 def test_each_ablation_row_undoes_exactly_its_part_of_the_recipe():

@@ -7,6 +7,7 @@ through a seeded signed permutation of its state as the target, the linear gener
 `exp1-fw-800` (Experiment 1, identical target) and `exp2-rr-fw` (the paper's ResNet arm of
 Experiment 2) are the frame-wise ResNet recipe of docs/correspondence.md; `exp1-fw` is the same
 recipe at 400 updates and `exp1-fw-no-PART` its ablation, one change of it undone (ABLATED);
+`exp1-fw-simple` and `exp2-rr-fw-simple` the recipe with M_S from Q_S's own play;
 `affine-rot90`, `affine-zoom`, `affine-shift`, `intensity-invert` and
 `affint-rot90-invert-joint` the structured generators on Pong seen through those transforms
 (docs/structured.md); `breakout` Breakout as the source task, `breakout-green-lines` its
@@ -133,8 +134,18 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
-PRESETS.update({f"exp1-fw-no-{part}": {k: v for k, v in PRESETS["exp1-fw"].items() if k not in keys}
-                for part, keys in ABLATED.items()})
+
+
+def _without(name: str, keys: tuple[str, ...]) -> dict[str, Any]:
+    """Preset `name` with `keys` left at their params.yaml defaults."""
+    return {k: v for k, v in PRESETS[name].items() if k not in keys}
+
+
+PRESETS.update({f"exp1-fw-no-{part}": _without("exp1-fw", keys) for part, keys in ABLATED.items()})
+# The simpler recipe: M_S from Q_S's own play (the memory default) in place of random play, the
+# part whose removal lowered no seed's transfer below 16.77 over the ablation's three seeds; run at
+# correspondence seeds 3, 4, 5, which no choice of the recipe looked at (docs/correspondence.md).
+PRESETS.update({f"{name}-simple": _without(name, ABLATED["random-ms"]) for name in ("exp1-fw", "exp2-rr-fw")})
 
 
 def apply(params: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
