@@ -293,3 +293,20 @@ def test_a_recipe_s_seed_runs_are_its_name_and_a_seed_suffix_only():
     for other in ("seeds120-seed_offset0", "stop-seeds-seed_offset0", "exp1-fw-800-seed1",
                   "exp1-fw-no-feature"):
         assert not report_tables.at_a_seed(other, "seeds") and not report_tables.at_a_seed(other, "exp1-fw")
+
+
+def test_a_grid_table_orders_its_points_by_the_lambdas_and_marks_the_default_and_the_paper():
+    def point(lc, lq, lm, best):
+        return {"name": f"g-lambda_cyc{lc}-lambda_q{lq}-lambda_m{lm}", "params": {
+                    "lambda_cyc": float(lc), "lambda_q": float(lq), "lambda_m": float(lm),
+                    "target.transform": "rot90"},
+                "correspondence": {"best_eval_reward": best, "best_step": 200, "final_eval_reward": best,
+                                   "angle_degrees": -90.0, "wall_seconds": 500.0},
+                "evaluate": {"transfer_mean_reward": best, "transfer_ci95": 0.5}}
+
+    rows = [point(0, 0, 10, 20.0), point(0, 0, 0, -21.0), {**point(1, 0, 0, -21.0), "name": "g2-lambda_cyc1"}]
+    lines = report_tables.grid_table(rows, "g", default=(0.0, 0.0, 10.0)).splitlines()
+    assert len(lines) == 4  # g2-* is another sweep
+    assert lines[2] == "| 0, 0, 0 (GAN) | -21.0 at 200 | -21.0 | -90.00 | -21.00 ± 0.50 | 500 | -21 |"
+    assert lines[3].startswith("| 0, 0, 10 (the default) | 20.0 at 200 |")
+    assert lines[3].endswith("| about +20 at about 39k steps |")

@@ -21,6 +21,7 @@ from ktrl.report_collect import METRICS, default_params, load_rows
 from ktrl.report_tables import (
     ablation_seeds_table,
     finetune_table,
+    grid_table,
     named_runs_table,
     recipe_ablation_table,
     seed_runs,
@@ -237,6 +238,12 @@ def sweep_block(name: str, key: str = "correspondence.seed_offset") -> Callable[
     return render
 
 
+def grid_block() -> str:
+    """The lambda grid's points from their snapshots, the params.yaml default marked."""
+    p = default_params()
+    return grid_table(load_rows(), "grid", tuple(float(p.get(k)) for k in ("lambda_cyc", "lambda_q", "lambda_m")))
+
+
 def ablation_block() -> str:
     """exp1-fw and each of its ablation rows (`exp1-fw-no-PART`), from their snapshots."""
     return recipe_ablation_table(load_rows(), "exp1-fw")
@@ -256,6 +263,16 @@ def structured_block() -> str:
     return named_runs_table(load_rows(), STRUCTURED_RUNS)
 
 
+# The structured runs made before the game-seed ranges, with the searches of that time.
+EARLIER_STRUCTURED_RUNS = ("affine-hflip", "affine-vflip", "affint-rot90-invert", "affine-rot90-drift",
+                           "affine-transformzoom", "affine-transformshift")
+
+
+def structured_earlier_block() -> str:
+    """The structured runs before the game-seed ranges, from their snapshots."""
+    return named_runs_table(load_rows(), EARLIER_STRUCTURED_RUNS)
+
+
 # name -> (page, what renders it)
 BLOCKS: dict[str, tuple[Path, Callable[[], str]]] = {
     "headline": (README, headline_block),
@@ -270,10 +287,12 @@ BLOCKS: dict[str, tuple[Path, Callable[[], str]]] = {
     "zero-shot-breakout": (Path("docs/targets.md"), zero_shot_block("breakout")),
     "seeds": (Path("docs/correspondence.md"), seeds_block),
     "structured": (Path("docs/structured.md"), structured_block),
+    "structured-earlier": (Path("docs/structured.md"), structured_earlier_block),
     "stop-seeds": (Path("docs/sweeps.md"), sweep_block("stop-seeds")),
     "seeds-sweep": (Path("docs/sweeps.md"), sweep_block("seeds")),
     "seeds120-sweep": (Path("docs/sweeps.md"), sweep_block("seeds120")),
     "pipeline-seeds-sweep": (Path("docs/sweeps.md"), sweep_block("pipeline-seeds", "seed")),
+    "grid": (Path("docs/sweeps.md"), grid_block),
     "ablation": (Path("docs/correspondence.md"), ablation_block),
     "ablation-seeds": (Path("docs/correspondence.md"), ablation_seeds_block),
 }
