@@ -43,3 +43,21 @@ def test_a_rate_counts_the_units_each_call_reports_and_leaves_the_warmup_untimed
     rate = per_second(step, 0.05, warmup=2)
     assert len(calls) >= 3
     assert 0 < rate <= 100  # one unit per call of at least 10 ms: the warmup's units are not counted
+
+
+def test_out_keeps_the_command_and_every_printed_line_as_a_record(tmp_path, monkeypatch, capsys):
+    from ktrl import benchmark
+
+    def lines(args):
+        print(f"machine: a test, only {args.only}")
+        print("env only,   1 envs, random actions :     1000 agent steps/s")
+
+    monkeypatch.setattr(benchmark, "run", lines)
+    out = tmp_path / "records" / "bench.txt"
+    benchmark.main(["--only", "learning", "--seconds", "2", "--out", str(out)])
+    record = out.read_text().splitlines()
+    assert record[0] == f"$ python -m ktrl.benchmark --only learning --seconds 2 --out {out}"
+    assert record[1:3] == ["machine: a test, only learning", "env only,   1 envs, random actions :     1000 "
+                                                                  "agent steps/s"]
+    assert record[3].endswith(" s in all)") and len(record) == 4
+    assert capsys.readouterr().out.splitlines() == record[1:]

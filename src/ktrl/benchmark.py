@@ -1,4 +1,4 @@
-"""Throughput benchmark: `python -m ktrl.benchmark [--params params.yaml] [--seconds 20]`.
+"""Throughput benchmark: `python -m ktrl.benchmark [--params params.yaml] [--seconds 20] [--out FILE]`.
 
 Prints, for the params' environment and networks, the environment-only ceiling (random actions,
 no network), the agent steps/s of each learning algorithm while it learns (PQN's as a fraction of
@@ -10,13 +10,18 @@ G_T with and without FrameCache.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import io
 import math
 import os
 import platform
+import sys
 import tempfile
 import time
 from collections.abc import Callable
+from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 import torch
@@ -29,6 +34,7 @@ from ktrl.dqn import train_dqn
 from ktrl.finetune import MappedEnvs
 from ktrl.formats.registry import state_format
 from ktrl.image_pool import ImagePool
+from ktrl.io import atomic_path
 from ktrl.params import load_params
 from ktrl.play import Transitions
 from ktrl.pqn import train_pqn
@@ -300,14 +306,8 @@ def learning_lines(params: Params, seconds: float) -> None:
           f"{learning_steps_per_second(params, 'dqn', seconds).steps_per_second:8.0f} agent steps/s")
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--params", default="params.yaml")
-    parser.add_argument("--seconds", type=float, default=20.0, help="seconds per measurement")
-    parser.add_argument("--only", choices=["all", "learning", "correspondence", "play"], default="all",
-                        help="learning: the env-only ceiling and the learners' lines alone; correspondence: "
-                             "the correspondence learner's lines alone; play: playing through G_T alone")
-    args = parser.parse_args()
+def run(args: argparse.Namespace) -> None:
+    """Print the lines `args.only` asks for."""
     params = load_params(args.params)
     torch.set_num_threads(os.cpu_count() or 1)
     cfg = params.source
@@ -332,6 +332,40 @@ def main() -> None:
     for generator in ("linear", "mlp"):
         rate = correspondence_steps_per_second(vec, generator, args.seconds / 2)
         print(f"  correspondence, {generator:6s}, batch {vc.batch_size}: {rate:8.2f} updates/s")
+
+
+class _Tee(io.TextIOBase):
+    """A stream that writes to the terminal and keeps a copy."""
+
+    def __init__(self, out: TextIO) -> None:
+        self.out, self.copy = out, io.StringIO()
+
+    def write(self, text: str) -> int:
+        self.out.write(text)
+        self.out.flush()
+        return self.copy.write(text)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--params", default="params.yaml")
+    parser.add_argument("--seconds", type=float, default=20.0, help="seconds per measurement")
+    parser.add_argument("--only", choices=["all", "learning", "correspondence", "play"], default="all",
+                        help="learning: the env-only ceiling and the learners' lines alone; correspondence: "
+                             "the correspondence learner's lines alone; play: playing through G_T alone")
+    parser.add_argument("--out", type=Path, help="also write the command and every line it printed to this "
+                                                 "file (a record, such as metrics/benchmark/*.txt)")
+    argv = sys.argv[1:] if argv is None else argv
+    args = parser.parse_args(argv)
+    if args.out is None:
+        run(args)
+        return
+    start, tee = time.perf_counter(), _Tee(sys.stdout)
+    with contextlib.redirect_stdout(tee):
+        run(args)
+        print(f"({time.perf_counter() - start:.0f} s in all)")
+    with atomic_path(args.out) as tmp:
+        tmp.write_text(f"$ python -m ktrl.benchmark {' '.join(argv)}\n{tee.copy.getvalue()}")
 
 
 if __name__ == "__main__":

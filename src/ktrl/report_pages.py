@@ -19,6 +19,7 @@ from ktrl.evaluation import POLICIES, zero_shot_table
 from ktrl.io import atomic_path
 from ktrl.report_collect import METRICS, default_params, load_rows
 from ktrl.report_tables import (
+    LAMBDAS,
     ablation_seeds_table,
     finetune_table,
     grid_table,
@@ -217,6 +218,14 @@ def stage_times_block() -> str:
     return (METRICS / "repro_times.md").read_text().strip("\n")
 
 
+def benchmark_block() -> str:
+    """Every benchmark record of metrics/benchmark/ (`python -m ktrl.benchmark --out`), its command
+    first, as the run printed it."""
+    parts = [f"[`{path}`](../{path}):\n\n```\n{path.read_text().strip()}\n```"
+             for path in sorted((METRICS / "benchmark").glob("*.txt"))]
+    return "\n\n".join(parts)
+
+
 def zero_shot_block(game: str) -> Callable[[], str]:
     def render() -> str:
         return zero_shot_table(json.loads((METRICS / "zero_shot" / f"{game}.json").read_text())["scores"])
@@ -241,7 +250,7 @@ def sweep_block(name: str, key: str = "correspondence.seed_offset") -> Callable[
 def grid_block() -> str:
     """The lambda grid's points from their snapshots, the params.yaml default marked."""
     p = default_params()
-    return grid_table(load_rows(), "grid", tuple(float(p.get(k)) for k in ("lambda_cyc", "lambda_q", "lambda_m")))
+    return grid_table(load_rows(), "grid", tuple(float(p.get(k)) for k in LAMBDAS))
 
 
 def ablation_block() -> str:
@@ -285,6 +294,7 @@ BLOCKS: dict[str, tuple[Path, Callable[[], str]]] = {
     "env-model-run": (Path("docs/env-model.md"), env_model_block),
     "finetune-run": (Path("docs/finetuning.md"), finetune_block),
     "zero-shot-breakout": (Path("docs/targets.md"), zero_shot_block("breakout")),
+    "benchmark": (Path("docs/benchmark.md"), benchmark_block),
     "seeds": (Path("docs/correspondence.md"), seeds_block),
     "structured": (Path("docs/structured.md"), structured_block),
     "structured-earlier": (Path("docs/structured.md"), structured_earlier_block),

@@ -70,13 +70,15 @@ def grid_table(rows: list[dict[str, Any]], sweep: str, default: tuple[float, ...
     """A lambda grid's points (`SWEEP-lambda_cycA-lambda_qB-lambda_mC`), by their lambdas (the
     point at `default` marked): the kept G_T's selection score and angle, the last evaluation, the
     30-game transfer, the learner's wall time and the paper's figure for that point's kind of run."""
-    points = sorted((r for r in rows if re.fullmatch(rf"{re.escape(sweep)}(-lambda_\w+?\d+(\.\d+)?)+", r["name"])),
+    point = re.compile(rf"{re.escape(sweep)}(-lambda_\w+?\d+(\.\d+)?)+")
+    points = sorted((r for r in rows if point.fullmatch(r["name"])),
                     key=lambda r: tuple(float(r["params"].get(k) or 0) for k in LAMBDAS))
     cells = []
     for r in points:
         p, c, e = r["params"], r.get("correspondence") or {}, r.get("evaluate") or {}
         label, lambdas = run_label(p), tuple(float(p.get(k) or 0) for k in LAMBDAS)
-        kinds = [label] * (label in ("GAN", "CycleGAN", "all lambdas 1")) + ["the default"] * (lambdas == default)
+        kinds = [label] * (label in ("GAN", "CycleGAN", "all lambdas 1"))
+        kinds += ["the default"] * (lambdas == default)
         cells.append([", ".join(f"{v:g}" for v in lambdas) + (f" ({', '.join(kinds)})" if kinds else ""),
                       f"{cell(c.get('best_eval_reward'))} at {c.get('best_step')}",
                       cell(c.get("final_eval_reward")), cell(c.get("angle_degrees"), 2),
