@@ -25,9 +25,10 @@ test-fast: install-dev  # everything but the tests that run DVC stages in a copy
 bench: install
 	$(PYTHON) -m ktrl.benchmark
 
-report: install  # the report stage (forced: it also reads metrics/experiments/), then the table into README.md
+report: install  # the report stage (forced: it also reads metrics/experiments/), then docs/results.md and the docs blocks
 	DVC_NO_ANALYTICS=1 dvc repro --force --single-item report
-	$(PYTHON) -m ktrl.report readme
+	$(PYTHON) -m ktrl.report results
+	$(PYTHON) -m ktrl.report pages
 
 cartpole: install  # the vector-state experiment as a named DVC experiment (about 2 minutes)
 	DVC_NO_ANALYTICS=1 dvc exp run -n cartpole $$($(PYTHON) -m ktrl.presets cartpole)

@@ -28,11 +28,11 @@ def _commit_lock(repo, text):
                           text=True).stdout.strip()
 
 
-def test_report_renders_figures_and_the_readme_table(tmp_path, monkeypatch):
+def test_report_renders_figures_and_the_results_page_table(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     _write(tmp_path / "params.yaml", "lambda_cyc: 0.0\nlambda_q: 0.0\nlambda_m: 10.0\n"
            "target: {transform: rot90}\ncorrespondence: {generator: rotation, steps: 1200}\n")
-    _write(tmp_path / "README.md", f"# x\n\n{report.START}\nSTALE\n{report.END}\n\ntail\n")
+    _write(tmp_path / "docs/results.md", f"# x\n\n{report.START}\nSTALE\n{report.END}\n\ntail\n")
     m = tmp_path / "metrics"
     _write(m / "correspondence.json", json.dumps({"best_eval_reward": 20.6, "best_step": 200,
                                                  "angle_degrees": -89.8, "wall_seconds": 283.0}))
@@ -100,15 +100,17 @@ def test_report_renders_figures_and_the_readme_table(tmp_path, monkeypatch):
             assert im.size[0] > 400 and im.size[1] > 200
     ablation = (m / "ablation.md").read_text().splitlines()
     assert len(ablation) == 4 and ablation[3].startswith("| exp1 | identity | resnet | 1, 1, 1 | ")
-    readme = (tmp_path / "README.md").read_text()
-    assert "STALE" not in readme and readme.endswith("tail\n")
-    table = readme.split(report.START)[1].split(report.END)[0]
+    page = (tmp_path / "docs/results.md").read_text()
+    assert "STALE" not in page and page.endswith("tail\n")
+    table = page.split(report.START)[1].split(report.END)[0]
     row = ("| default (dvc repro) | pong | rot90 | rotation | 0, 0, 10 | 20.6 | 200 | -89.8 | 19.5 ± 0.4 "
            "| 0.98 |")
     assert row in table
     assert "| exp1 | pong | identity | resnet | 1, 1, 1 | 19.0 | 800 |" in table
-    # Only the headline experiments go into the README; metrics/results.md has them all.
-    assert "| affine+intensity |" not in table and "Every experiment (1 more)" in table
+    # Only the headline experiments go into the page; metrics/results.md has them all.
+    assert "| affine+intensity |" not in table
+    assert ("Every experiment (1 more) and every sweep's table: [metrics/results.md](../metrics/results.md)"
+            in table)
     assert "| affine+intensity |" in (m / "results.md").read_text()
     assert "| cartpole | CartPole-v1 | signed_permutation | linear | 0, 0, 100 | 500.0 | 500 | – |" in table
     assert "Fine-tuning on CartPole-v1 through a signed_permutation (experiment cartpole)" in table
@@ -177,16 +179,16 @@ def test_ablation_table_names_every_other_param_and_keeps_failures():
                         "| 1500 | 1800 | -21.0 at 250 | -21.0 ± 0.0 |")
 
 
-def test_readme_without_results_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys):
+def test_the_results_page_without_results_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys):
     import pytest
 
     monkeypatch.chdir(tmp_path)
-    _write(tmp_path / "README.md", f"# x\n{report.START}\nold\n{report.END}\n")
+    _write(tmp_path / "docs/results.md", f"# x\n{report.START}\nold\n{report.END}\n")
     with pytest.raises(SystemExit) as e:
-        report.main(["readme"])
+        report.main(["results"])
     assert e.value.code == 2
     assert capsys.readouterr().err.startswith("error: metrics/results.md: not found")
-    assert "old" in (tmp_path / "README.md").read_text()
+    assert "old" in (tmp_path / "docs/results.md").read_text()
 
 
 def test_an_experiment_s_metrics_are_read_whole_from_its_commit(tmp_path):

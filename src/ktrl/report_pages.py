@@ -1,5 +1,5 @@
 """The blocks of README.md and the docs pages that the committed metrics make: each page holds a
-block between `<!-- NAME:start -->` and `<!-- NAME:end -->`; `python -m ktrl.report readme` writes
+block between `<!-- NAME:start -->` and `<!-- NAME:end -->`; `python -m ktrl.report pages` writes
 them, and tests/test_report.py checks that every page holds what its metrics give.
 
 A metric that is a DVC output (metrics/evaluate.json) is read as dvc.lock records it: from the
