@@ -25,6 +25,7 @@ from ktrl.report_tables import (
     grid_table,
     named_runs_table,
     recipe_ablation_table,
+    run_param,
     seed_runs,
     seeds_table,
     source_seeds_table,
@@ -126,6 +127,8 @@ def source_block() -> str:
 
 
 SOURCE_SEEDS = ("default (dvc repro)", "src-seed1-ranges", "src-seed2-ranges")
+# The frame-wise ResNet recipe with M_S from Q_S's own play (ktrl.presets), at seeds 3, 4 and 5.
+SIMPLE_RECIPES = ("exp1-fw-simple", "exp2-rr-fw-simple")
 
 
 def _source_seed_runs() -> list[dict]:
@@ -189,12 +192,16 @@ def headline_block() -> str:
             ["structured generators, " + ", ".join(f"`{n}`" for n in STRUCTURED_RUNS[:5]),
              ", ".join(transfer_score(runs[n]["evaluate"]) for n in STRUCTURED_RUNS[:5] if n in runs),
              "[structured](docs/structured.md#transfer-table)"]]
-    for recipe in ("exp2-rr-fw", "exp1-fw", "exp1-fw-800"):
-        scores = [r["evaluate"]["transfer_mean_reward"] for r in seed_runs(loaded, recipe)
-                  if r.get("evaluate")]
-        rows.append([f"the frame-wise ResNet, `{recipe}`, over {len(scores)} correspondence seeds",
-                     _per_seed(scores),
-                     "[correspondence](docs/correspondence.md#on-the-seed-ranges-three-seeds-of-the-resnet-arm)"])
+    for recipe in ("exp2-rr-fw", "exp1-fw", "exp1-fw-800", *SIMPLE_RECIPES):
+        ran = [r for r in seed_runs(loaded, recipe) if r.get("evaluate")]
+        if not ran:
+            continue
+        seeds = ", ".join(str(run_param(r, "correspondence.seed_offset")) for r in ran)
+        anchor = ("the-simpler-recipe-at-seeds-no-choice-looked-at" if recipe in SIMPLE_RECIPES
+                  else "on-the-seed-ranges-three-seeds-of-the-resnet-arm")
+        rows.append([f"the frame-wise ResNet, `{recipe}`, at correspondence seeds {seeds}",
+                     _per_seed([r["evaluate"]["transfer_mean_reward"] for r in ran]),
+                     f"[correspondence](docs/correspondence.md#{anchor})"])
     sources = _source_seed_runs()
     if len(sources) > 1:
         seeds = ", ".join(str(r["full_params"].get("seed")) for r in sources)
@@ -253,6 +260,11 @@ def grid_block() -> str:
     return grid_table(load_rows(), "grid", tuple(float(p.get(k)) for k in LAMBDAS))
 
 
+def simple_seeds_block() -> str:
+    """The simpler frame-wise recipe at the correspondence seeds it ran, from their snapshots."""
+    return seeds_table(load_rows(), SIMPLE_RECIPES)
+
+
 def ablation_block() -> str:
     """exp1-fw and each of its ablation rows (`exp1-fw-no-PART`), from their snapshots."""
     return recipe_ablation_table(load_rows(), "exp1-fw")
@@ -305,6 +317,7 @@ BLOCKS: dict[str, tuple[Path, Callable[[], str]]] = {
     "grid": (Path("docs/sweeps.md"), grid_block),
     "ablation": (Path("docs/correspondence.md"), ablation_block),
     "ablation-seeds": (Path("docs/correspondence.md"), ablation_seeds_block),
+    "simple-seeds": (Path("docs/correspondence.md"), simple_seeds_block),
 }
 
 

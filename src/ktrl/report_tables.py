@@ -142,7 +142,7 @@ def source_seeds_table(rows: list[dict[str, Any]], names: tuple[str, ...]) -> st
     time and 20-game test score; then the mean over the seeds with a 95% interval of that mean."""
     by_name = {r["name"]: r for r in rows}
     runs = [by_name[n] for n in names if (by_name.get(n) or {}).get("source")]
-    cells = [[f"`{r['name']}`", str(_param(r, "seed")), f"{r['source']['env_steps']:,}",
+    cells = [[f"`{r['name']}`", str(run_param(r, "seed")), f"{r['source']['env_steps']:,}",
               "yes" if r["source"].get("stopped_early") else "no", _stops(r["source"]),
               cell(r["source"]["train_seconds"] / 60, 1), cell(r["source"]["steps_per_second"], 0),
               f"{r['source']['test_seed']:,}",
@@ -243,7 +243,7 @@ RUN_HEADER = ["updates", "stopped", "wall s", "selection score of the kept G_T",
               "ratio"]
 
 
-def _param(r: dict[str, Any], key: str) -> Any:
+def run_param(r: dict[str, Any], key: str) -> Any:
     """A run's value of `key`: from all its params, or (a snapshot made before they were kept)
     from those it changed; 0 where neither has it (every seed key defaults to 0)."""
     return (r.get("full_params") or r["params"]).get(key) or 0
@@ -258,7 +258,7 @@ def at_a_seed(name: str, recipe: str) -> bool:
 def seed_runs(rows: list[dict[str, Any]], recipe: str, key: str = "correspondence.seed_offset"
               ) -> list[dict[str, Any]]:
     """The runs of `recipe` at each seed of `key`, by seed."""
-    return sorted((r for r in rows if at_a_seed(r["name"], recipe)), key=lambda r: _param(r, key))
+    return sorted((r for r in rows if at_a_seed(r["name"], recipe)), key=lambda r: run_param(r, key))
 
 
 def _evaluations(r: dict[str, Any]) -> str:
@@ -277,7 +277,7 @@ def seeds_table(rows: list[dict[str, Any]], recipes: tuple[str, ...],
     cells, summaries = [], []
     for recipe in recipes:
         runs = seed_runs(rows, recipe, key)
-        cells += [[f"`{r['name']}`", str(_param(r, key)), *_run_cells(r), _evaluations(r),
+        cells += [[f"`{r['name']}`", str(run_param(r, key)), *_run_cells(r), _evaluations(r),
                    _found(r.get("correspondence") or {})] for r in runs]
         scores = [r["evaluate"]["transfer_mean_reward"] for r in runs if r.get("evaluate")]
         if len(scores) > 1:
@@ -318,7 +318,7 @@ def ablation_seeds_table(rows: list[dict[str, Any]], full: str) -> str:
         if len(runs) < 2:
             continue
         s = interval([r["evaluate"]["transfer_mean_reward"] for r in runs])
-        at_seeds = ", ".join(f"{_param(r, 'correspondence.seed_offset')}: "
+        at_seeds = ", ".join(f"{run_param(r, 'correspondence.seed_offset')}: "
                              f"{r['evaluate']['transfer_mean_reward']:.2f} "
                              f"({cell((r.get('correspondence') or {}).get('steps'))})" for r in runs)
         mean = f"**{s['mean']:.2f}** [{s['ci95_low']:.2f}, {s['ci95_high']:.2f}]"
