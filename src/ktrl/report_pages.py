@@ -152,6 +152,46 @@ def source_history_block() -> str:
                          and "test_seed" not in (r.get("source") or {})])
 
 
+def memories_block() -> str:
+    """The committed run's M_S and M_T: transitions, size on disk, the policy that played."""
+    m = {side: _committed_json(f"metrics/{side}_memory.json") for side in ("source", "target")}
+    rows = [["transitions", *(f"{m[k][f'{k}_transitions']:,}" for k in m)],
+            ["size on disk", *(f"{m[k][f'{k}_bytes'] / 1e6:.1f} MB" for k in m)],
+            ["policy (epsilon)", *(f"`{m[k][f'{k}_policy']}` ({m[k][f'{k}_epsilon']:g})" for k in m)],
+            ["games that ended", *(str(m[k][f"{k}_games_ended"]) for k in m)]]
+    header = ["metric", "M_S ([`metrics/source_memory.json`](../metrics/source_memory.json))",
+              "M_T ([`metrics/target_memory.json`](../metrics/target_memory.json))"]
+    return "\n".join(markdown(header, rows))
+
+
+def stage_results_block() -> str:
+    """One line per stage of the committed run, from its metrics as dvc.lock records them."""
+    s, e = _committed_json("metrics/source.json"), _committed_json("metrics/evaluate.json")
+    f_s, c = _committed_json("metrics/env_model.json"), _committed_json("metrics/correspondence.json")
+    f, m = _committed_json("metrics/finetune.json"), _committed_json("metrics/source_memory.json")
+    t = _committed_json("metrics/target_memory.json")
+    rows = [["train_source", f"Q_S {s['eval_mean_reward']:g} over {s['eval_games']} test games after "
+                             f"{s['env_steps']:,} agent steps ([source agent](source-agent.md))"],
+            ["collect_source_memory, collect_target_memory",
+             f"M_S and M_T of {m['source_transitions']:,} and {t['target_transitions']:,} transitions "
+             "([memories](memories.md))"],
+            ["train_env_model", f"held-out L1 {100 * f_s['improvement_over_copy']:.0f}% below the copy "
+                                "baseline ([environment model](env-model.md))"],
+            ["learn_correspondence", f"G_T kept at update {c['best_step']}, {c['best_eval_reward']:g} over "
+                                     f"the selection games, {c['wall_seconds']:.0f} s "
+                                     "([correspondence](correspondence.md))"],
+            ["evaluate", f"transfer {transfer_score(e)} over {e['games']} test games, transfer_ratio "
+                         f"{e['transfer_ratio']:.2f} ([evaluation](evaluation.md))"],
+            ["finetune_*, compare_finetune", f"training_time_reduction {f['training_time_reduction']:.2f} "
+                                             "([fine-tuning](finetuning.md))"]]
+    return "\n".join(markdown(["stage", "committed result"], rows))
+
+
+def breakout_source_block() -> str:
+    """The Breakout Q_S (the named experiment `breakout`), from its snapshot."""
+    return source_table([r for r in load_rows() if r["name"] == "breakout"])
+
+
 def env_model_block() -> str:
     """The committed run's F_S: L1 of the predicted next frame on the held-out transitions."""
     m = _committed_json("metrics/env_model.json")
@@ -304,6 +344,9 @@ BLOCKS: dict[str, tuple[Path, Callable[[], str]]] = {
     "source-history": (Path("docs/source-agent.md"), source_history_block),
     "correspondence-run": (Path("docs/correspondence.md"), correspondence_block),
     "env-model-run": (Path("docs/env-model.md"), env_model_block),
+    "memories-run": (Path("docs/memories.md"), memories_block),
+    "stage-results": (Path("docs/report.md"), stage_results_block),
+    "source-breakout": (Path("docs/source-agent.md"), breakout_source_block),
     "finetune-run": (Path("docs/finetuning.md"), finetune_block),
     "zero-shot-breakout": (Path("docs/targets.md"), zero_shot_block("breakout")),
     "benchmark": (Path("docs/benchmark.md"), benchmark_block),
