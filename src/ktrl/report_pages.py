@@ -239,8 +239,10 @@ def headline_block() -> str:
         seeds = ", ".join(str(run_param(r, "correspondence.seed_offset")) for r in ran)
         anchor = ("the-simpler-recipe-at-seeds-no-choice-looked-at" if recipe in SIMPLE_RECIPES
                   else "on-the-seed-ranges-three-seeds-of-the-resnet-arm")
-        rows.append([f"the frame-wise ResNet, `{recipe}`, at correspondence seeds {seeds}",
-                     _per_seed([r["evaluate"]["transfer_mean_reward"] for r in ran]),
+        score = (_per_seed([r["evaluate"]["transfer_mean_reward"] for r in ran]) if len(ran) > 1
+                 else transfer_score(ran[0]["evaluate"]))
+        at = f"correspondence seed{'s' * (len(ran) > 1)} {seeds}"
+        rows.append([f"the frame-wise ResNet, `{recipe}`, at {at}", score,
                      f"[correspondence](docs/correspondence.md#{anchor})"])
     sources = _source_seed_runs()
     if len(sources) > 1:
