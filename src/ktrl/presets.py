@@ -143,7 +143,7 @@ def _without(name: str, keys: tuple[str, ...]) -> dict[str, Any]:
 
 PRESETS.update({f"exp1-fw-no-{part}": _without("exp1-fw", keys) for part, keys in ABLATED.items()})
 # The simpler recipe: M_S from Q_S's own play (the memory default) in place of random play, the
-# part whose removal lowered no seed's transfer below 16.77 over the ablation's three seeds; run at
+# part of the recipe whose removal gave the higher mean over the ablation's three seeds; run at
 # correspondence seeds 3, 4, 5, which no choice of the recipe looked at (docs/correspondence.md).
 PRESETS.update({f"{name}-simple": _without(name, ABLATED["random-ms"]) for name in ("exp1-fw", "exp2-rr-fw")})
 
