@@ -23,7 +23,7 @@ def test_every_preset_is_a_valid_run_of_the_params(name):
     assert flags(name) and all(f.startswith("-S ") for f in flags(name))
     if name.startswith("exp") and "-no-" not in name:
         assert params.correspondence.framewise
-        assert params.memory.source_epsilon == (0.05 if name.endswith("-simple") else 1.0)
+        assert params.memory.source_epsilon == (0.05 if name.endswith(("-simple", "-long")) else 1.0)
 
 
 def test_the_simpler_recipe_is_the_recipe_with_m_s_from_q_s_play():
@@ -31,6 +31,10 @@ def test_the_simpler_recipe_is_the_recipe_with_m_s_from_q_s_play():
         assert PRESETS[f"{name}-simple"] == {k: v for k, v in PRESETS[name].items()
                                              if k != "memory.source_epsilon"}
     assert PRESETS["exp1-fw-simple"] == PRESETS["exp1-fw-no-random-ms"]
+    long = preset_params("exp1-fw-long", ROOT / "params.yaml").correspondence
+    assert (long.steps, long.eval_games, long.stop_fraction) == (1200, 10, 0.9)
+    assert {k: v for k, v in PRESETS["exp1-fw-long"].items() if k != "correspondence.eval_games"} \
+        == {k: v for k, v in PRESETS["exp1-fw-simple"].items() if k != "correspondence.steps"}
 
 
 def test_each_ablation_row_undoes_exactly_its_part_of_the_recipe():

@@ -7,7 +7,8 @@ through a seeded signed permutation of its state as the target, the linear gener
 `exp1-fw-800` (Experiment 1, identical target) and `exp2-rr-fw` (the paper's ResNet arm of
 Experiment 2) are the frame-wise ResNet recipe of docs/correspondence.md; `exp1-fw` is the same
 recipe at 400 updates and `exp1-fw-no-PART` its ablation, one change of it undone (ABLATED);
-`exp1-fw-simple` and `exp2-rr-fw-simple` the recipe with M_S from Q_S's own play;
+`exp1-fw-simple` and `exp2-rr-fw-simple` the recipe with M_S from Q_S's own play, `exp1-fw-long`
+the first up to 1,200 updates with 10 selection games;
 `affine-rot90`, `affine-zoom`, `affine-shift`, `intensity-invert` and
 `affint-rot90-invert-joint` the structured generators on Pong seen through those transforms
 (docs/structured.md); `breakout` Breakout as the source task, `breakout-green-lines` its
@@ -146,6 +147,11 @@ PRESETS.update({f"exp1-fw-no-{part}": _without("exp1-fw", keys) for part, keys i
 # part of the recipe whose removal gave the higher mean over the ablation's three seeds; run at
 # correspondence seeds 3, 4, 5, which no choice of the recipe looked at (docs/correspondence.md).
 PRESETS.update({f"{name}-simple": _without(name, ABLATED["random-ms"]) for name in ("exp1-fw", "exp2-rr-fw")})
+# The simpler Experiment 1 recipe with a stop rule that extends rather than ends: up to the
+# params.yaml 1,200 updates, stopping once 10 selection games (not 5) reach the stop score; the
+# two ways it failed at seeds 3-5 were too few updates and too few selection games.
+PRESETS["exp1-fw-long"] = {**_without("exp1-fw-simple", ("correspondence.steps",)),
+                           "correspondence.eval_games": 10}
 
 
 def apply(params: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
