@@ -312,3 +312,17 @@ def test_a_grid_table_orders_its_points_by_the_lambdas_and_marks_the_default_and
     assert lines[2] == "| 0, 0, 0 (GAN) | -21.0 at 200 | -21.0 | -90.00 | -21.00 ± 0.50 | 500 | -21 |"
     assert lines[3].startswith("| 0, 0, 10 (the default) | 20.0 at 200 |")
     assert lines[3].endswith("| about +20 at about 39k steps |")
+
+
+def test_the_stop_rule_read_from_a_curve_waits_for_a_full_window_and_20_games_held():
+    from ktrl.report_records import stop_point
+
+    def point(step, games, reward):
+        return {"step": step, "games": games, "reward": reward, "seconds": step / 100}
+
+    # the first point's window is not full; the third falls below -5, which restarts the count
+    curve = [point(10, 18, 0.0), point(20, 30, 1.0), point(30, 45, -6.0), point(40, 50, -4.0),
+             point(50, 65, -3.0), point(60, 70, -2.0), point(70, 90, 0.0)]
+    assert stop_point(curve, -5.0)["step"] == 60
+    assert stop_point(curve, 5.0) is None
+    assert stop_point(curve[:6], -5.0, games=25) is None

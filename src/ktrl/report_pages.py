@@ -18,6 +18,7 @@ from ktrl.errors import KtError
 from ktrl.evaluation import POLICIES, zero_shot_table
 from ktrl.io import atomic_path
 from ktrl.report_collect import METRICS, default_params, load_rows
+from ktrl.report_records import benchmark_block, finetune_full_budget_block, stage_times_block
 from ktrl.report_tables import (
     LAMBDAS,
     ablation_seeds_table,
@@ -262,19 +263,6 @@ def headline_block() -> str:
     return "\n".join(markdown(header, rows))
 
 
-def stage_times_block() -> str:
-    """metrics/repro_times.md: the committed `make repro`'s stage times, machine and ceiling."""
-    return (METRICS / "repro_times.md").read_text().strip("\n")
-
-
-def benchmark_block() -> str:
-    """Every benchmark record of metrics/benchmark/ (`python -m ktrl.benchmark --out`), its command
-    first, as the run printed it."""
-    parts = [f"[`{path}`](../{path}):\n\n```\n{path.read_text().strip()}\n```"
-             for path in sorted((METRICS / "benchmark").glob("*.txt"))]
-    return "\n\n".join(parts)
-
-
 def zero_shot_block(game: str) -> Callable[[], str]:
     def render() -> str:
         return zero_shot_table(json.loads((METRICS / "zero_shot" / f"{game}.json").read_text())["scores"])
@@ -331,6 +319,14 @@ EARLIER_STRUCTURED_RUNS = ("affine-hflip", "affine-vflip", "affint-rot90-invert"
                            "affine-transformzoom", "affine-transformshift")
 
 
+EARLIER_RESNET_RUNS = ("exp1", "exp2-resnet", "exp1-6k", "exp1-fullres", "exp1-fullres-rand")
+
+
+def earlier_resnet_block() -> str:
+    """The ResNet runs before the frame-wise recipe, from their snapshots."""
+    return named_runs_table(load_rows(), EARLIER_RESNET_RUNS)
+
+
 def structured_earlier_block() -> str:
     """The structured runs before the game-seed ranges, from their snapshots."""
     return named_runs_table(load_rows(), EARLIER_STRUCTURED_RUNS)
@@ -350,6 +346,7 @@ BLOCKS: dict[str, tuple[Path, Callable[[], str]]] = {
     "stage-results": (Path("docs/report.md"), stage_results_block),
     "source-breakout": (Path("docs/source-agent.md"), breakout_source_block),
     "finetune-run": (Path("docs/finetuning.md"), finetune_block),
+    "finetune-full-budget": (Path("docs/finetuning.md"), finetune_full_budget_block),
     "zero-shot-breakout": (Path("docs/targets.md"), zero_shot_block("breakout")),
     "benchmark": (Path("docs/benchmark.md"), benchmark_block),
     "seeds": (Path("docs/correspondence.md"), seeds_block),
@@ -360,6 +357,7 @@ BLOCKS: dict[str, tuple[Path, Callable[[], str]]] = {
     "seeds120-sweep": (Path("docs/sweeps.md"), sweep_block("seeds120")),
     "pipeline-seeds-sweep": (Path("docs/sweeps.md"), sweep_block("pipeline-seeds", "seed")),
     "grid": (Path("docs/sweeps.md"), grid_block),
+    "earlier-resnet": (Path("docs/correspondence.md"), earlier_resnet_block),
     "ablation": (Path("docs/correspondence.md"), ablation_block),
     "ablation-seeds": (Path("docs/correspondence.md"), ablation_seeds_block),
     "simple-seeds": (Path("docs/correspondence.md"), simple_seeds_block),

@@ -1,0 +1,62 @@
+"""Blocks of the docs rendered from records kept as plain files beside the metrics, not as
+DVC outputs: the committed `make repro`'s stage times, the benchmark records, and the outputs of a
+fine-tuning run that played every arm to its budget."""
+
+from __future__ import annotations
+
+import json
+
+from ktrl.report_collect import ARMS, METRICS, read_csv
+from ktrl.report_tables import finetune_table
+from ktrl.tables import markdown
+
+
+def stage_times_block() -> str:
+    """metrics/repro_times.md: the committed `make repro`'s stage times, machine and ceiling."""
+    return (METRICS / "repro_times.md").read_text().strip("\n")
+
+
+def benchmark_block() -> str:
+    """Every benchmark record of metrics/benchmark/ (`python -m ktrl.benchmark --out`), its command
+    first, as the run printed it."""
+    parts = [f"[`{path}`](../{path}):\n\n```\n{path.read_text().strip()}\n```"
+             for path in sorted((METRICS / "benchmark").glob("*.txt"))]
+    return "\n\n".join(parts)
+
+
+FULL_BUDGET = METRICS / "finetune-full-budget"
+
+
+def stop_point(curve: list[dict[str, float]], threshold: float, games: int = 20) -> dict[str, float] | None:
+    """The curve's first point at which the mean of the last `games` games has held `threshold`
+    for `games` games in a row (the rule of `finetune.stop_after_games`, read from the curve's
+    points: a point counts once its window is full); None where it never does."""
+    start = None
+    for point in curve:
+        if point["games"] < games or point["reward"] < threshold:
+            start = None
+            continue
+        start = start or point
+        if point["games"] - start["games"] >= games:
+            return point
+    return None
+
+
+def finetune_full_budget_block() -> str:
+    """The fine-tuning outputs kept in metrics/finetune-full-budget/: every arm to its budget."""
+    f = json.loads((FULL_BUDGET / "finetune.json").read_text())
+    arms_of = [arm for arm, *_ in ARMS]
+    arms = {a: json.loads((FULL_BUDGET / f"finetune_{a}.json").read_text()) for a in arms_of}
+    curves = {a: read_csv(FULL_BUDGET / f"finetune_{a}.csv") for a in arms_of}
+    table = finetune_table({**f, **{f"last_step_{a}": arms[a]["env_steps"] for a in arms_of}})
+    rows = []
+    for a in arms_of:
+        low, stop = min(curves[a], key=lambda p: p["reward"]), stop_point(curves[a], f["threshold"])
+        rows.append([a, f"{arms[a]['wall_seconds'] / 60:.1f}", f"{low['reward']:g} at {low['step']:,.0f}",
+                     f"{max(p['reward'] for p in curves[a]):g}",
+                     f"{stop['step']:,.0f} ({stop['seconds']:.0f} s)" if stop else "never"])
+    header = ["arm", "wall min", "lowest point (step)", "highest point",
+              f"stop_after_games {f['window_games']} would stop it at (its wall s)"]
+    ahead = "yes" if f["transfer_ahead_of_scratch_at_every_point"] else "no"
+    return "\n".join([table, "", *markdown(header, rows), "",
+                      f"Transfer ahead of scratch at every point: {ahead}."])
