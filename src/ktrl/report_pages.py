@@ -319,6 +319,11 @@ EARLIER_STRUCTURED_RUNS = ("affine-hflip", "affine-vflip", "affint-rot90-invert"
                            "affine-transformzoom", "affine-transformshift")
 
 
+def gan_baselines_block() -> str:
+    """The paper's GAN and CycleGAN baselines on rotated Pong, from their snapshots."""
+    return named_runs_table(load_rows(), ("exp2-gan", "exp2-cyclegan"))
+
+
 EARLIER_RESNET_RUNS = ("exp1", "exp2-resnet", "exp1-6k", "exp1-fullres", "exp1-fullres-rand")
 
 
@@ -357,6 +362,7 @@ BLOCKS: dict[str, tuple[Path, Callable[[], str]]] = {
     "seeds120-sweep": (Path("docs/sweeps.md"), sweep_block("seeds120")),
     "pipeline-seeds-sweep": (Path("docs/sweeps.md"), sweep_block("pipeline-seeds", "seed")),
     "grid": (Path("docs/sweeps.md"), grid_block),
+    "gan-baselines": (Path("docs/correspondence.md"), gan_baselines_block),
     "earlier-resnet": (Path("docs/correspondence.md"), earlier_resnet_block),
     "ablation": (Path("docs/correspondence.md"), ablation_block),
     "ablation-seeds": (Path("docs/correspondence.md"), ablation_seeds_block),
