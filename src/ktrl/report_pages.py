@@ -129,7 +129,7 @@ def source_block() -> str:
 
 SOURCE_SEEDS = ("default (dvc repro)", "src-seed1-ranges", "src-seed2-ranges")
 # The frame-wise ResNet recipe with M_S from Q_S's own play (ktrl.presets), at seeds 3, 4 and 5.
-SIMPLE_RECIPES = ("exp1-fw-simple", "exp2-rr-fw-simple")
+SIMPLE_RECIPES = ("exp1-fw-simple", "exp2-rr-fw-simple", "exp1-fw-long")
 
 
 def _source_seed_runs() -> list[dict]:
