@@ -123,6 +123,7 @@ correspondence:
   eval_at_start: false  # true: also evaluate G_T right after the search (update 0); a structured
                         #   generator's search can find the exact map that gradient steps then leave
   eval_games: 5
+  eval_starts: false    # true: one game from each start the game can have (Pong: 29), all parallel
   eval_envs: 5
   stop_fraction: 0.9    # stop once the selection games average 0.9 of Q_S's score; 0: all the steps
   log_every: 25

@@ -7,6 +7,7 @@ from conftest import tiny_params
 
 from ktrl.config import Params, parse
 from ktrl.cyclegan import LossSettings, make_models, make_optimizers, sample_batch, update
+from ktrl.errors import KtError
 from ktrl.formats.frames.env_model import EnvModel
 from ktrl.formats.frames.format import FRAMES
 from ktrl.formats.frames.generators import build_generator
@@ -227,7 +228,7 @@ def test_search_undoes_a_known_change_of_synthetic_frames(kind, spec, kw):
         torch.testing.assert_close(undone, template, atol=1e-6, rtol=0)
 
 
-def _affine_run(tmp_path, stop_score: float | None = None, **changes):
+def _affine_run(tmp_path, stop_score: float | None = None, noop_max: int | None = None, **changes):
     """learn_correspondence with the affine generator on 8 random stacks through an untrained Q_S
     and F_S, one game per evaluation, `changes` to the tiny correspondence params."""
     from ktrl.checkpoint import Checkpointer
@@ -235,6 +236,8 @@ def _affine_run(tmp_path, stop_score: float | None = None, **changes):
     from ktrl.runtime import make_rngs
 
     params = parse(Params, tiny_params(), "params.yaml: ")
+    if noop_max is not None:
+        params = dataclasses.replace(params, env=dataclasses.replace(params.env, noop_max=noop_max))
     cfg = dataclasses.replace(params.correspondence, generator="affine", eval_games=1, eval_envs=1,
                               bf16=False, **changes)
     rng = np.random.default_rng(0)
@@ -275,3 +278,23 @@ def test_learning_stops_at_the_first_evaluation_at_the_stop_score(tmp_path, eval
     assert [e["step"] for e in out.eval_curve] == [first] and out.metrics["steps"] == first
     assert out.metrics["stopped_early"] and out.metrics["best_step"] == first
     assert [p["step"] for p in out.loss_curve] == ([] if eval_at_start else [2])
+
+
+def test_eval_starts_plays_the_same_game_from_each_start_at_every_evaluation(tmp_path, monkeypatch):
+    """With eval_starts an evaluation is one game per no-op start (3 with noop_max 4), from the same
+    seeds each time, found once from the selection range; vector states have no such set."""
+    import ktrl.correspondence as corr
+    from ktrl.formats.vectors.format import VECTORS
+
+    played = []
+    real = corr.evaluate_transfer
+
+    def spy(*args, **kw):
+        played.append(args[7])
+        return real(*args, **kw)
+
+    monkeypatch.setattr(corr, "evaluate_transfer", spy)
+    out = _affine_run(tmp_path, noop_max=4, steps=4, eval_every=2, eval_starts=True)
+    assert [e["step"] for e in out.eval_curve] == [2, 4] and played[0] == played[1] and len(played[0]) == 3
+    with pytest.raises(KtError, match="correspondence.eval_starts: the vectors format"):
+        VECTORS.start_seeds(parse(Params, tiny_params(), "p: ").env, 0)

@@ -1,5 +1,7 @@
 """Presets: named many-key experiments as dvc -S flags of real keys."""
 
+import dataclasses
+
 import pytest
 import yaml
 from conftest import ROOT
@@ -23,7 +25,8 @@ def test_every_preset_is_a_valid_run_of_the_params(name):
     assert flags(name) and all(f.startswith("-S ") for f in flags(name))
     if name.startswith("exp") and "-no-" not in name:
         assert params.correspondence.framewise
-        assert params.memory.source_epsilon == (0.05 if name.endswith(("-simple", "-long")) else 1.0)
+        own_play = name.endswith(("-simple", "-long", "-starts"))
+        assert params.memory.source_epsilon == (0.05 if own_play else 1.0)
 
 
 def test_the_simpler_recipe_is_the_recipe_with_m_s_from_q_s_play():
@@ -35,6 +38,8 @@ def test_the_simpler_recipe_is_the_recipe_with_m_s_from_q_s_play():
     assert (long.steps, long.eval_games, long.stop_fraction) == (1200, 10, 0.9)
     assert {k: v for k, v in PRESETS["exp1-fw-long"].items() if k != "correspondence.eval_games"} \
         == {k: v for k, v in PRESETS["exp1-fw-simple"].items() if k != "correspondence.steps"}
+    starts = preset_params("exp1-fw-starts", ROOT / "params.yaml").correspondence
+    assert starts.eval_starts and dataclasses.replace(starts, eval_starts=False, eval_games=10) == long
 
 
 def test_each_ablation_row_undoes_exactly_its_part_of_the_recipe():

@@ -326,3 +326,11 @@ def test_the_stop_rule_read_from_a_curve_waits_for_a_full_window_and_20_games_he
     assert stop_point(curve, -5.0)["step"] == 60
     assert stop_point(curve, 5.0) is None
     assert stop_point(curve[:6], -5.0, games=25) is None
+
+
+def test_the_selection_cell_says_how_many_games_or_starts_chose_g_t():
+    run = {"correspondence": {"best_eval_reward": 19.8, "best_step": 200},
+           "full_params": {"correspondence.eval_games": 10, "env.noop_max": 30}}
+    assert report_tables._selection(run) == "19.8 (10 games) at 200"
+    run["full_params"]["correspondence.eval_starts"] = True
+    assert report_tables._selection(run) == "19.8 (29 starts) at 200"

@@ -28,6 +28,7 @@ from ktrl.cyclegan import (
     sample_batch,
     update,
 )
+from ktrl.envs import EnvGroups
 from ktrl.formats.base import StateFormat
 from ktrl.formats.registry import state_format
 from ktrl.image_pool import ImagePool
@@ -66,11 +67,17 @@ class TargetTask(NamedTuple):
 
 
 def evaluate_transfer(q_net: nn.Module, g_t: nn.Module, task: TargetTask, games: int, num_envs: int,
-                      seed: int, device: torch.device) -> list[float]:
-    """Scores of argmax_a Q_S(G_T(s), a) over `games` games of the target task."""
+                      seed: int, device: torch.device, starts: list[int] | None = None) -> list[float]:
+    """Scores of argmax_a Q_S(G_T(s), a) over `games` games of the target task; with `starts`
+    (`StateFormat.start_seeds`), one game from each of those seeds instead, all in parallel."""
     was_training = g_t.training
     g_t.eval()
-    with task.fmt.open_envs(task.env, min(num_envs, games), seed, task.target) as envs:
+    if starts:
+        envs = EnvGroups([task.fmt.open_envs(task.env, 1, s, task.target) for s in starts])
+        games = len(starts)
+    else:
+        envs = task.fmt.open_envs(task.env, min(num_envs, games), seed, task.target)
+    with envs:
         scores = play_games(envs, transfer_policy(q_net, g_t, device, task.fmt), games)
     g_t.train(was_training)
     return scores
@@ -133,6 +140,7 @@ class Learner:
     log: LearningLog
     picture: Callable[[nn.Module], np.ndarray]
     stop_score: float | None
+    starts: list[int] | None = None  # the seeds of the selection games with cfg.eval_starts
     state: LearnerState = field(default_factory=LearnerState)
 
     def checkpoint(self) -> dict[str, Any]:
@@ -160,11 +168,12 @@ class Learner:
             self.evaluate(0)
 
     def evaluate(self, step: int) -> None:
-        """Q_S(G_T(s)) plays cfg.eval_games selection games; the best G_T so far is kept."""
+        """Q_S(G_T(s)) plays cfg.eval_games selection games (with cfg.eval_starts, the same game from
+        each start at every evaluation); the best G_T so far is kept."""
         cfg, state, g_t = self.cfg, self.state, self.models.g_t
         rot = self.task.fmt.angle_layer(g_t)
         scores = evaluate_transfer(self.q_net, g_t, self.task, cfg.eval_games, cfg.eval_envs,
-                                   SELECTION.seed(self.seed, step, cfg.eval_games), self.device)
+                                   SELECTION.seed(self.seed, step, cfg.eval_games), self.device, self.starts)
         mean = float(np.mean(scores))
         self.log.add_games(scores)
         point = {"step": step, "eval_reward": round(mean, 3), "seconds": round(self.log.seconds, 1)}
@@ -203,9 +212,10 @@ def _learner(cfg: CorrespondenceConfig, loss: LossSettings, task: TargetTask, se
     fmt.prepare_generators(models.g_s, models.g_t, mem_s, mem_t)
     opts = make_optimizers(models, cfg)
     pools = (ImagePool(cfg.pool_size, rng), ImagePool(cfg.pool_size, rng))
+    starts = fmt.start_seeds(task.env, SELECTION.seed(seed), task.target) if cfg.eval_starts else None
     return Learner(cfg, loss, task, seed, models, opts, pools, q_net, q, env_model, mem_s, mem_t, device,
                    rng, noise, LearningLog(cfg.steps, cfg.log_every),
-                   fmt.mapping_picture(mem_t, attrs_t, device), stop_score)
+                   fmt.mapping_picture(mem_t, attrs_t, device), stop_score, starts)
 
 
 def learn_correspondence(cfg: CorrespondenceConfig, loss: LossSettings, task: TargetTask, seed: int,

@@ -8,7 +8,8 @@ through a seeded signed permutation of its state as the target, the linear gener
 Experiment 2) are the frame-wise ResNet recipe of docs/correspondence.md; `exp1-fw` is the same
 recipe at 400 updates and `exp1-fw-no-PART` its ablation, one change of it undone (ABLATED);
 `exp1-fw-simple` and `exp2-rr-fw-simple` the recipe with M_S from Q_S's own play, `exp1-fw-long`
-the first up to 1,200 updates with 10 selection games;
+the first up to 1,200 updates with 10 selection games, `exp1-fw-starts` with one selection game from
+each of Pong's 29 starts;
 `affine-rot90`, `affine-zoom`, `affine-shift`, `intensity-invert` and
 `affint-rot90-invert-joint` the structured generators on Pong seen through those transforms
 (docs/structured.md); `breakout` Breakout as the source task, `breakout-green-lines` its
@@ -152,6 +153,10 @@ PRESETS.update({f"{name}-simple": _without(name, ABLATED["random-ms"]) for name 
 # two ways it failed at seeds 3-5 were too few updates and too few selection games.
 PRESETS["exp1-fw-long"] = {**_without("exp1-fw-simple", ("correspondence.steps",)),
                            "correspondence.eval_games": 10}
+# A G_T that wins 10 selection games can still lose whole games from other starts (seed 7 of
+# exp1-fw-long, docs/correspondence.md); Pong has 29 starts, so a selection can play them all.
+PRESETS["exp1-fw-starts"] = {**_without("exp1-fw-long", ("correspondence.eval_games",)),
+                             "correspondence.eval_starts": True}
 
 
 def apply(params: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:

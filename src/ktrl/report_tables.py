@@ -212,11 +212,14 @@ def finetune_table(f: dict[str, Any] | None = None, task: str = "rotated Pong") 
 
 
 def _selection(r: dict[str, Any]) -> str:
-    """The kept G_T's selection score, over how many games, at which update."""
-    c, games = r.get("correspondence") or {}, r.get("full_params", {}).get("correspondence.eval_games")
+    """The kept G_T's selection score, over how many games (or one game per start), at which update."""
+    c, p = r.get("correspondence") or {}, r.get("full_params", {})
     if c.get("best_eval_reward") is None:
         return "–"
-    return f"{cell(c['best_eval_reward'])}{f' ({games} games)' if games else ''} at {c.get('best_step')}"
+    games = p.get("correspondence.eval_games")
+    over = (f" ({p['env.noop_max'] - 1} starts)" if p.get("correspondence.eval_starts")
+            else f" ({games} games)" if games else "")
+    return f"{cell(c['best_eval_reward'])}{over} at {c.get('best_step')}"
 
 
 def transfer_score(e: dict[str, Any], bold: bool = False) -> str:

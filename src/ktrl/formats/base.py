@@ -112,6 +112,11 @@ class StateFormat(ABC):
         """The source task (target None) or the target task, as N environments."""
         ...
 
+    def start_seeds(self, env_cfg: EnvConfig, seed: int, target: TargetConfig | None = None) -> list[int]:
+        """One seed from `seed` on for each start a game of the task can have, where they are few."""
+        raise KtError(f"correspondence.eval_starts: the {self.name} format's games have no finite set "
+                      "of starts")
+
     @abstractmethod
     def state_schema(self, attrs: dict[str, Any]) -> tuple[np.dtype, tuple[int, ...]]:
         """dtype and shape of one state of a memory with these attributes."""

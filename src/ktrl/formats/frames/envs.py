@@ -73,6 +73,33 @@ def target_game(source: str, target_env: str) -> str:
     return game
 
 
+def start_seeds(cfg: EnvConfig, seed: int, limit: int = 4096, chunk: int = 32) -> list[int]:
+    """One seed for each start a game of `cfg` can have, the first from `seed` on, by start.
+
+    With repeat_action_probability 0 an ALE game is decided by its actions and by the no-op frames
+    ale_py plays before it (1 .. noop_max - 1, read as the episode's frame number after reset), so
+    greedy games from these seeds are every game a greedy policy can play (29 on the defaults)."""
+    if cfg.repeat_action_probability > 0:
+        raise KtError(f"env.repeat_action_probability: {cfg.repeat_action_probability} makes every game a "
+                      "start of its own; a selection of one game per start needs 0")
+    if cfg.noop_max <= 1:
+        return [seed]  # every game starts alike
+    wanted = set(range(1, cfg.noop_max))
+    found: dict[int, int] = {}
+    first = seed
+    while first < seed + limit:
+        with AtariEnvs(cfg, chunk, first) as envs:
+            frames = envs.reset_frames()
+        for i, frame in enumerate(frames.tolist()):
+            found.setdefault(frame, first + i)
+        if wanted <= found.keys():
+            return [found[f] for f in sorted(found)]
+        first += chunk
+    missing = sorted(wanted - found.keys())
+    raise KtError(f"env.noop_max: {cfg.noop_max}: no start with {missing} no-op frames in the {limit:,} "
+                  f"seeds from {seed:,}")
+
+
 class AtariEnvs:
     """N copies of one ALE game seen through a target transform, with same-step autoreset."""
 
@@ -98,6 +125,12 @@ class AtariEnvs:
         obs, _ = self._env.reset(seed=self._seed)
         self.steps = 0
         return self.transform(obs, self.steps)
+
+    def reset_frames(self) -> np.ndarray:
+        """Reset; the no-op frames each game began with, (N,) int: its start."""
+        _, info = self._env.reset(seed=self._seed)
+        self.steps = 0
+        return np.asarray(info["episode_frame_number"], dtype=np.int64)
 
     def step(self, actions: np.ndarray) -> Step:
         self.send(actions)

@@ -11,7 +11,7 @@ import torch
 from ktrl.formats.base import ModelFiles, PictureLayout, StateFormat
 from ktrl.formats.frames.env_model import FORMAT as ENV_MODEL_FORMAT
 from ktrl.formats.frames.env_model import EnvModel, train_env_model
-from ktrl.formats.frames.envs import AtariEnvs, ale_games, ale_name, target_game
+from ktrl.formats.frames.envs import AtariEnvs, ale_games, ale_name, start_seeds, target_game
 from ktrl.formats.frames.figures import frames_strip, structured_figure, structured_metrics
 from ktrl.formats.frames.frame_cache import FrameCache, single_frame_map
 from ktrl.formats.frames.generators import (
@@ -61,6 +61,10 @@ class Frames(StateFormat):
             return AtariEnvs(env_cfg, num_envs, seed)
         game = target_game(env_cfg.game, target.env)
         return AtariEnvs(dataclasses.replace(env_cfg, game=game), num_envs, seed, FrameTransform.of(target))
+
+    def start_seeds(self, env_cfg, seed, target=None):
+        game = env_cfg.game if target is None else target_game(env_cfg.game, target.env)
+        return start_seeds(dataclasses.replace(env_cfg, game=game), seed)
 
     def memory_attrs(self, envs):
         params = envs.transform.params()
