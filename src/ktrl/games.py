@@ -9,7 +9,7 @@ and the score axis of the report's figures of the game (None: matplotlib's own).
 Pong's scores run from -21 to 21: 18 is a near-certain win, -5 (16 points or more against the
 opponent's 21) a game learned. Breakout has no score that every seed reaches in the source's budget,
 so its source learns for the whole budget; 30 counts as learned (clearing the first rows of bricks
-and more; the random policy scores about 1). CartPole-v1's games end at 500: 475 is learned, and
+and more; the random policy scores far below it). CartPole-v1's games end at 500: 475 is learned, and
 its source learns for its whole budget.
 """
 

@@ -53,7 +53,7 @@ def write_memory(path: str | Path, data: Transitions, attrs: dict[str, Any],
         group = zarr.open_group(str(tmp), mode="w", zarr_format=3)
         group.attrs.update({"format": FORMAT, "package_version": __version__, **attrs})
         for name, (_, shape) in arrays.items():
-            # Byte shuffle and zstd: Atari frames are mostly flat background and compress ~20x.
+            # Byte shuffle and zstd: Atari frames are mostly flat background (docs/memories.md).
             group.create_array(name, data=getattr(data, name), chunks=(chunk, *shape),
                                compressors=BloscCodec(cname="zstd", clevel=5, shuffle="bitshuffle"),
                                config={"write_empty_chunks": True})  # so a missing chunk is damage

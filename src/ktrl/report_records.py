@@ -60,3 +60,26 @@ def finetune_full_budget_block() -> str:
     ahead = "yes" if f["transfer_ahead_of_scratch_at_every_point"] else "no"
     return "\n".join([table, "", *markdown(header, rows), "",
                       f"Transfer ahead of scratch at every point: {ahead}."])
+
+
+def cartpole_block() -> str:
+    """The vector-state experiment (`make cartpole`) from its snapshot, metrics/experiments/cartpole.json."""
+    run = json.loads((METRICS / "experiments" / "cartpole.json").read_text())
+    s, c, e, f = run["source"], run["correspondence"], run["evaluate"], run["finetune"]
+
+    def steps(key: str) -> str:
+        value = f.get(f"steps_to_threshold_{key}")
+        return f"{value:,} steps" if value is not None else f"never within {f['budget_steps']:,}"
+
+    return "\n".join([
+        f"- Q_S: {s['eval_mean_reward']:.1f} over {s['eval_games']} games after {s['env_steps']:,} "
+        f"agent steps in {s['train_seconds']:g} s ({s['steps_per_second']:,.0f} agent steps/s);",
+        f"- G_T ({run['full_params']['correspondence.generator']}): {c['best_eval_reward']:.1f} at update "
+        f"{c['best_step']}{', where learning stopped' if c['stopped_early'] else ''}, "
+        f"{c['wall_seconds']:g} s;",
+        f"- evaluate, {e['games']} games: transfer **{e['transfer_mean_reward']:.1f}**, source "
+        f"{e['source_mean_reward']:.1f}, random {e['random_mean_reward']:.1f}, Q_S without G_T "
+        f"{e['no_correspondence_mean_reward']:.1f}: transfer_ratio {e['transfer_ratio']:.2f};",
+        f"- fine-tuning to {f['threshold']:g}: transfer {steps('transfer')}, scratch {steps('scratch')}, "
+        f"naive {steps('naive')}: training_time_reduction {f['training_time_reduction']:.2f}.",
+    ])
