@@ -124,6 +124,7 @@ correspondence:
                         #   generator's search can find the exact map that gradient steps then leave
   eval_games: 5
   eval_starts: false    # true: one game from each start the game can have (Pong: 29), all parallel
+  eval_epsilon: 0.0     # > 0: the selection games act at random this often (evaluate.epsilon: as tested)
   eval_envs: 5
   stop_fraction: 0.9    # stop once the selection games average 0.9 of Q_S's score; 0: all the steps
   log_every: 25

@@ -282,7 +282,8 @@ def test_learning_stops_at_the_first_evaluation_at_the_stop_score(tmp_path, eval
 
 def test_eval_starts_plays_the_same_game_from_each_start_at_every_evaluation(tmp_path, monkeypatch):
     """With eval_starts an evaluation is one game per no-op start (3 with noop_max 4), from the same
-    seeds each time, found once from the selection range; vector states have no such set."""
+    seeds each time, found once from the selection range, greedy unless eval_epsilon says otherwise;
+    vector states have no such set."""
     import ktrl.correspondence as corr
     from ktrl.formats.vectors.format import VECTORS
 
@@ -293,8 +294,19 @@ def test_eval_starts_plays_the_same_game_from_each_start_at_every_evaluation(tmp
         played.append(args[7])
         return real(*args, **kw)
 
+    explored = []
+    real_eps = corr.epsilon_greedy
+
+    def eps_spy(policy, epsilon, n_actions, rng):
+        explored.append(epsilon)
+        return real_eps(policy, epsilon, n_actions, rng)
+
     monkeypatch.setattr(corr, "evaluate_transfer", spy)
+    monkeypatch.setattr(corr, "epsilon_greedy", eps_spy)
     out = _affine_run(tmp_path, noop_max=4, steps=4, eval_every=2, eval_starts=True)
     assert [e["step"] for e in out.eval_curve] == [2, 4] and played[0] == played[1] and len(played[0]) == 3
+    assert explored == []  # greedy unless eval_epsilon > 0
+    _affine_run(tmp_path / "eps", noop_max=4, steps=2, eval_every=2, eval_starts=True, eval_epsilon=0.5)
+    assert explored == [0.5]
     with pytest.raises(KtError, match="correspondence.eval_starts: the vectors format"):
         VECTORS.start_seeds(parse(Params, tiny_params(), "p: ").env, 0)

@@ -25,7 +25,7 @@ def test_every_preset_is_a_valid_run_of_the_params(name):
     assert flags(name) and all(f.startswith("-S ") for f in flags(name))
     if name.startswith("exp") and "-no-" not in name:
         assert params.correspondence.framewise
-        own_play = name.endswith(("-simple", "-long", "-starts"))
+        own_play = name.endswith(("-simple", "-long", "-starts", "-eps"))
         assert params.memory.source_epsilon == (0.05 if own_play else 1.0)
 
 
@@ -40,6 +40,9 @@ def test_the_simpler_recipe_is_the_recipe_with_m_s_from_q_s_play():
         == {k: v for k, v in PRESETS["exp1-fw-simple"].items() if k != "correspondence.steps"}
     starts = preset_params("exp1-fw-starts", ROOT / "params.yaml").correspondence
     assert starts.eval_starts and dataclasses.replace(starts, eval_starts=False, eval_games=10) == long
+    eps = preset_params("exp1-fw-starts-eps", ROOT / "params.yaml")
+    assert dataclasses.replace(eps.correspondence, eval_epsilon=0.0) == starts
+    assert eps.correspondence.eval_epsilon == eps.evaluate.epsilon
 
 
 def test_each_ablation_row_undoes_exactly_its_part_of_the_recipe():

@@ -221,6 +221,8 @@ class CorrespondenceConfig:
     eval_games: int = field("games per evaluation", ge=1)
     eval_starts: bool = field("an evaluation plays one game from each start the target game can have "
                               "(frames: 29 no-op starts on the defaults) in place of eval_games games")
+    eval_epsilon: float = field("probability of a random action in those games (0: greedy; evaluate.epsilon "
+                                "plays them as the test games are played)", ge=0.0, le=1.0)
     eval_envs: int = field("environments that play them in parallel", ge=1)
     stop_fraction: float = field("stop at the first evaluation whose games average this fraction of "
                                  "Q_S's own score (only when that score is above 0); 0: learn for "

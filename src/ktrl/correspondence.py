@@ -32,7 +32,7 @@ from ktrl.envs import EnvGroups
 from ktrl.formats.base import StateFormat
 from ktrl.formats.registry import state_format
 from ktrl.image_pool import ImagePool
-from ktrl.play import Transitions, play_games
+from ktrl.play import Transitions, epsilon_greedy, play_games
 from ktrl.progress import LearningLog
 from ktrl.q_views import PreciseQ
 from ktrl.runtime import Rngs
@@ -67,9 +67,11 @@ class TargetTask(NamedTuple):
 
 
 def evaluate_transfer(q_net: nn.Module, g_t: nn.Module, task: TargetTask, games: int, num_envs: int,
-                      seed: int, device: torch.device, starts: list[int] | None = None) -> list[float]:
+                      seed: int, device: torch.device, starts: list[int] | None = None,
+                      epsilon: float = 0.0) -> list[float]:
     """Scores of argmax_a Q_S(G_T(s), a) over `games` games of the target task; with `starts`
-    (`StateFormat.start_seeds`), one game from each of those seeds instead, all in parallel."""
+    (`StateFormat.start_seeds`), one game from each of those seeds instead, all in parallel; with
+    `epsilon`, a random action that often (drawn from a generator seeded with `seed`)."""
     was_training = g_t.training
     g_t.eval()
     if starts:
@@ -78,7 +80,10 @@ def evaluate_transfer(q_net: nn.Module, g_t: nn.Module, task: TargetTask, games:
     else:
         envs = task.fmt.open_envs(task.env, min(num_envs, games), seed, task.target)
     with envs:
-        scores = play_games(envs, transfer_policy(q_net, g_t, device, task.fmt), games)
+        policy = transfer_policy(q_net, g_t, device, task.fmt)
+        if epsilon > 0:
+            policy = epsilon_greedy(policy, epsilon, envs.n_actions, np.random.default_rng(seed))
+        scores = play_games(envs, policy, games)
     g_t.train(was_training)
     return scores
 
@@ -173,7 +178,8 @@ class Learner:
         cfg, state, g_t = self.cfg, self.state, self.models.g_t
         rot = self.task.fmt.angle_layer(g_t)
         scores = evaluate_transfer(self.q_net, g_t, self.task, cfg.eval_games, cfg.eval_envs,
-                                   SELECTION.seed(self.seed, step, cfg.eval_games), self.device, self.starts)
+                                   SELECTION.seed(self.seed, step, cfg.eval_games), self.device, self.starts,
+                                   cfg.eval_epsilon)
         mean = float(np.mean(scores))
         self.log.add_games(scores)
         point = {"step": step, "eval_reward": round(mean, 3), "seconds": round(self.log.seconds, 1)}

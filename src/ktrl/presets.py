@@ -9,7 +9,7 @@ Experiment 2) are the frame-wise ResNet recipe of docs/correspondence.md; `exp1-
 recipe at 400 updates and `exp1-fw-no-PART` its ablation, one change of it undone (ABLATED);
 `exp1-fw-simple` and `exp2-rr-fw-simple` the recipe with M_S from Q_S's own play, `exp1-fw-long`
 the first up to 1,200 updates with 10 selection games, `exp1-fw-starts` with one selection game from
-each of Pong's 29 starts;
+each of Pong's 29 starts, `exp1-fw-starts-eps` those games at evaluate's epsilon;
 `affine-rot90`, `affine-zoom`, `affine-shift`, `intensity-invert` and
 `affint-rot90-invert-joint` the structured generators on Pong seen through those transforms
 (docs/structured.md); `breakout` Breakout as the source task, `breakout-green-lines` its
@@ -157,6 +157,9 @@ PRESETS["exp1-fw-long"] = {**_without("exp1-fw-simple", ("correspondence.steps",
 # exp1-fw-long, docs/correspondence.md); Pong has 29 starts, so a selection can play them all.
 PRESETS["exp1-fw-starts"] = {**_without("exp1-fw-long", ("correspondence.eval_games",)),
                              "correspondence.eval_starts": True}
+# Greedy games from every start still kept G_Ts that lose test games played at evaluate.epsilon
+# (seed 11 of exp1-fw-starts): the selection games played as the test games are.
+PRESETS["exp1-fw-starts-eps"] = {**PRESETS["exp1-fw-starts"], "correspondence.eval_epsilon": 0.01}
 
 
 def apply(params: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
