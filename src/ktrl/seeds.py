@@ -3,8 +3,7 @@
 Game i of a set of environments opened with seed s is seeded s + i (the `Envs` contract), so a
 use that opens k games at index j takes the seeds j .. j + k - 1 of its range. Ranges are offsets
 from params.seed (plus correspondence.seed_offset for the learner's selection games) and never
-overlap, so no seed that trains, stops or selects anything is also a seed that measures it (on
-Pong a seed is not a game: greedy games from the same start are one game, docs/evaluation.md):
+overlap, so no game that trains, stops or selects anything is also a game that measures it:
 
 | range          | first offset | what plays there |
 |----------------|--------------|-----------------------------------------------------------------|
