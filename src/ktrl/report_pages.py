@@ -18,7 +18,13 @@ from ktrl.errors import KtError
 from ktrl.evaluation import POLICIES, zero_shot_table
 from ktrl.io import atomic_path
 from ktrl.report_collect import METRICS, default_params, load_rows
-from ktrl.report_records import benchmark_block, cartpole_block, finetune_full_budget_block, stage_times_block
+from ktrl.report_records import (
+    benchmark_block,
+    cartpole_block,
+    diagnosis_block,
+    finetune_full_budget_block,
+    stage_times_block,
+)
 from ktrl.report_tables import (
     LAMBDAS,
     ablation_seeds_table,
@@ -371,6 +377,7 @@ BLOCKS: dict[str, tuple[Path, Callable[[], str]]] = {
     "ablation-seeds": (Path("docs/correspondence.md"), ablation_seeds_block),
     "simple-seeds": (Path("docs/correspondence.md"), simple_seeds_block),
     "cartpole-run": (Path("docs/vector-states.md"), cartpole_block),
+    "diagnosis": (Path("docs/correspondence.md"), diagnosis_block),
 }
 
 

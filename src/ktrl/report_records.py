@@ -83,3 +83,10 @@ def cartpole_block() -> str:
         f"- fine-tuning to {f['threshold']:g}: transfer {steps('transfer')}, scratch {steps('scratch')}, "
         f"naive {steps('naive')}: training_time_reduction {f['training_time_reduction']:.2f}.",
     ])
+
+
+def diagnosis_block() -> str:
+    """Every record of metrics/diagnosis/ (`python -m ktrl.diagnose`'s output), as it printed it."""
+    parts = [f"[`{path.name}`](../{path}):\n\n```\n{path.read_text().strip()}\n```"
+             for path in sorted((METRICS / "diagnosis").glob("*.txt"))]
+    return "\n\n".join(parts)
