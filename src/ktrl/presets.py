@@ -85,7 +85,7 @@ PRESETS: dict[str, dict[str, Any]] = {
                              **FRAMEWISE_RESNET, "correspondence.search_batch": 32},
     "cartpole": {
         # L_M weighs 100 to the GAN's 1: a 4-number state distribution has near-symmetries the
-        # GAN cannot tell apart, and with lambda_m 10 one seed in four stuck in a wrong map.
+        # GAN cannot tell apart, and with lambda_m 10 some seeds stuck in a wrong map.
         "lambda_m": 100.0,
         "env.game": "CartPole-v1",
         "source.total_steps": 400_000,
