@@ -136,7 +136,7 @@ def source_block() -> str:
 SOURCE_SEEDS = ("default (dvc repro)", "src-seed1-ranges", "src-seed2-ranges")
 # The frame-wise ResNet recipe with M_S from Q_S's own play (ktrl.presets), judged at seeds no choice
 # looked at: the -simple presets at 3, 4 and 5, exp1-fw-long at 6, 7 and 8, exp1-fw-starts at 9, 10
-# and 11, exp1-fw-starts-eps at 12, 13 and 14.
+# and 11, exp1-fw-starts-eps at 12 to 16.
 SIMPLE_RECIPES = ("exp1-fw-simple", "exp2-rr-fw-simple", "exp1-fw-long", "exp1-fw-starts",
                   "exp1-fw-starts-eps")
 
