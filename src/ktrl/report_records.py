@@ -16,12 +16,16 @@ def stage_times_block() -> str:
     return (METRICS / "repro_times.md").read_text().strip("\n")
 
 
-def benchmark_block() -> str:
-    """Every benchmark record of metrics/benchmark/ (`python -m ktrl.benchmark --out`), its command
-    first, as the run printed it."""
+def records_block(folder: str) -> str:
+    """Every .txt record of metrics/FOLDER, linked and as its command printed it."""
     parts = [f"[`{path}`](../{path}):\n\n```\n{path.read_text().strip()}\n```"
-             for path in sorted((METRICS / "benchmark").glob("*.txt"))]
+             for path in sorted((METRICS / folder).glob("*.txt"))]
     return "\n\n".join(parts)
+
+
+def benchmark_block() -> str:
+    """Every benchmark record of metrics/benchmark/ (`python -m ktrl.benchmark --out`), its command first."""
+    return records_block("benchmark")
 
 
 FULL_BUDGET = METRICS / "finetune-full-budget"
@@ -86,7 +90,5 @@ def cartpole_block() -> str:
 
 
 def diagnosis_block() -> str:
-    """Every record of metrics/diagnosis/ (`python -m ktrl.diagnose`'s output), as it printed it."""
-    parts = [f"[`{path.name}`](../{path}):\n\n```\n{path.read_text().strip()}\n```"
-             for path in sorted((METRICS / "diagnosis").glob("*.txt"))]
-    return "\n\n".join(parts)
+    """Every record of metrics/diagnosis/ (`python -m ktrl.diagnose`'s output)."""
+    return records_block("diagnosis")
