@@ -12,9 +12,9 @@ the first up to 1,200 updates with 10 selection games, `exp1-fw-starts` with one
 each of Pong's 29 starts, `exp1-fw-starts-eps` those games at evaluate's epsilon;
 `affine-rot90`, `affine-zoom`, `affine-shift`, `intensity-invert` and
 `affint-rot90-invert-joint` the structured generators on Pong seen through those transforms
-(docs/structured.md); `breakout` Breakout as the source task, `breakout-green-lines` its
-green-lines variant, on which Q_S plays no better than random, through the frame-wise ResNet
-recipe (docs/targets.md).
+(docs/structured.md); `breakout` Breakout as the source task, `breakout-sched` the same with
+a schedule of its own, and `breakout-constant-rectangle`, `breakout-moving-square` and
+`breakout-green-lines` its visual variants through `exp1-fw-starts-eps` (docs/targets.md).
 """
 
 from __future__ import annotations
@@ -60,6 +60,11 @@ ABLATED: dict[str, tuple[str, ...]] = {
 # The structured generators' runs (docs/structured.md): the searched start scored before any update.
 STRUCTURED: dict[str, Any] = {"correspondence.steps": 600, "correspondence.eval_at_start": True}
 
+# Breakout's source learner: epsilon at its floor after a fifth of the budget, the learning rate
+# decayed linearly to 0, 2.5M agent steps.
+BREAKOUT_SOURCE: dict[str, Any] = {"env.game": "breakout", "source.total_steps": 2_500_000,
+                                   "source.pqn.eps_decay_fraction": 0.2, "source.pqn.lr_decay": True}
+
 PRESETS: dict[str, dict[str, Any]] = {
     "exp1-fw": {"lambda_cyc": 1.0, "lambda_q": 1.0, "lambda_m": 1.0, "target.transform": "identity",
                 "correspondence.generator": "resnet", "correspondence.steps": 400, **FRAMEWISE_RESNET},
@@ -78,11 +83,9 @@ PRESETS: dict[str, dict[str, Any]] = {
                                   "correspondence.generator": "affine+intensity"},
     # Breakout as the source task: its scores from ktrl.games (no early stop; 30 is learned).
     "breakout": {"env.game": "breakout"},
-    # Gamrian & Goldberg's green-lines Breakout: distractors no structured map removes.
-    "breakout-green-lines": {"env.game": "breakout", "target.transform": "green_lines",
-                             "lambda_cyc": 1.0, "lambda_q": 1.0, "lambda_m": 1.0,
-                             "correspondence.generator": "resnet", "correspondence.steps": 400,
-                             **FRAMEWISE_RESNET, "correspondence.search_batch": 32},
+    # The same with a schedule of Breakout's own: Pong's left its learner at high epsilon for the
+    # first 1M of 2M steps and its scores swinging at the end (docs/source-agent.md, "Breakout").
+    "breakout-sched": BREAKOUT_SOURCE,
     "cartpole": {
         # L_M weighs 100 to the GAN's 1: a 4-number state distribution has near-symmetries the
         # GAN cannot tell apart, and with lambda_m 10 some seeds stuck in a wrong map.
@@ -160,6 +163,13 @@ PRESETS["exp1-fw-starts"] = {**_without("exp1-fw-long", ("correspondence.eval_ga
 # Greedy games from every start still kept G_Ts that lose test games played at evaluate.epsilon
 # (seed 11 of exp1-fw-starts): the selection games played as the test games are.
 PRESETS["exp1-fw-starts-eps"] = {**PRESETS["exp1-fw-starts"], "correspondence.eval_epsilon": 0.01}
+# Gamrian & Goldberg's visual variants of Breakout (docs/targets.md), each through that recipe on
+# the Q_S of breakout-sched. The moving square shows all three of its places only in a memory of 4
+# environments (2,500 steps each); 8 environments of 1,250 steps see two.
+PRESETS.update({f"breakout-{variant.replace('_', '-')}": {**PRESETS["exp1-fw-starts-eps"], **BREAKOUT_SOURCE,
+                                                          "target.transform": variant, **extra}
+                for variant, extra in (("constant_rectangle", {}), ("moving_square", {"memory.num_envs": 4}),
+                                       ("green_lines", {}))})
 
 
 def apply(params: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
