@@ -4,9 +4,11 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 from conftest import run
 
+from ktrl.angle_landscape import circular_distance, local_minima, window
 from ktrl.diagnose import discriminator_separation, q_gaps
 from ktrl.formats.frames.generators import PatchDiscriminator
 from ktrl.formats.frames.networks import QNetwork
@@ -40,6 +42,21 @@ def test_q_gaps_by_hand():
     assert gaps["share_gap_below_half_step"] == 0.5  # 0.001 and 0.0001 are below 1/256
 
 
+def test_the_angle_scan_finds_its_minima_and_the_window_below_the_next_basin_by_hand():
+    def loss(a):  # minima: -90 (0.5, narrow), 0 (1.0) and +90 (1.1, broad)
+        return float(min(0.5 + 0.1 * circular_distance(a, -90.0) ** 2,
+                         1.0 + 0.01 * circular_distance(a, 0.0) ** 2,
+                         1.1 + 0.001 * circular_distance(a, 90.0) ** 2))
+
+    angles = np.arange(-179.0, 181.0, 1.0)
+    losses = np.array([loss(a) for a in angles])
+    assert [a for a, _ in local_minima(angles, losses)] == [-90.0, 0.0, 90.0]
+    assert local_minima(angles, losses)[0] == (-90.0, 0.5)
+    lo, hi = window(loss, -90.0, 1.0, 1.0)  # below the basin at 0: |a + 90| < sqrt(5) = 2.236
+    assert (lo, hi) == (pytest.approx(-92.2), pytest.approx(-87.8))
+    assert circular_distance(179.0, -179.0) == 2.0
+
+
 def test_the_diagnosis_prints_its_three_parts_on_a_tiny_pipeline(repo: Path):
     run(["dvc", "repro", "train_env_model", "collect_target_memory"], repo)
     out = run([sys.executable, "-m", "ktrl.diagnose", "--disc-steps", "3", "--batches", "1",
@@ -49,3 +66,5 @@ def test_the_diagnosis_prints_its_three_parts_on_a_tiny_pipeline(repo: Path):
                  "3. Q_S on M_S"):
         assert line in text, text
     assert "accuracy" in text and "bf16 step" in text
+    scan = run([sys.executable, "-m", "ktrl.angle_landscape", "--batches", "1", "--step", "30"], repo).stdout
+    assert "batch 1: local minima" in scan and "a window of" in scan, scan

@@ -331,6 +331,27 @@ def test_the_stop_rule_read_from_a_curve_waits_for_a_full_window_and_20_games_he
 def test_the_selection_cell_says_how_many_games_or_starts_chose_g_t():
     run = {"correspondence": {"best_eval_reward": 19.8, "best_step": 200},
            "full_params": {"correspondence.eval_games": 10, "env.noop_max": 30}}
-    assert report_tables._selection(run) == "19.8 (10 games) at 200"
+    assert report_tables.selection_cell(run) == "19.8 (10 games) at 200"
     run["full_params"]["correspondence.eval_starts"] = True
-    assert report_tables._selection(run) == "19.8 (29 starts) at 200"
+    assert report_tables.selection_cell(run) == "19.8 (29 starts) at 200"
+
+
+def test_the_variants_table_puts_each_arm_beside_the_transfer_and_its_share_of_q_s():
+    from ktrl.report_records import variants_table
+
+    evaluate = {"transfer_mean_reward": 24.0, "transfer_ci95": 2.0, "source_mean_reward": 30.0,
+                "source_ci95": 3.0, "random_mean_reward": 1.5, "random_ci95": 0.5,
+                "no_correspondence_mean_reward": 1.0, "no_correspondence_ci95": 0.4, "transfer_ratio": 0.79,
+                "games": 30}
+    run = {"name": "breakout-green-lines", "evaluate": evaluate,
+           "correspondence": {"best_eval_reward": 27.1, "best_step": 400, "steps": 400,
+                              "wall_seconds": 812.4},
+           "full_params": {"target.transform": "green_lines", "env.noop_max": 30,
+                           "correspondence.eval_starts": True}}
+    unfinished = {"name": "breakout-moving-square", "evaluate": None, "full_params": {}}
+    table = variants_table([run, unfinished], ("breakout-moving-square", "breakout-green-lines"))
+    row = table.splitlines()[2]
+    assert row == ("| `breakout-green-lines` | green_lines | 400 | 812 | 27.1 (29 starts) at 400 "
+                   "| 30.0 ± 3.0 | 1.5 ± 0.5 | 1.0 ± 0.4 | **24.00** ± 2.00 | 0.80 |"), table
+    assert len(table.splitlines()) == 3  # the run without evaluate has no row
+    assert variants_table([unfinished], ("breakout-moving-square",)) == "(No variant has run yet.)"

@@ -1,14 +1,15 @@
 """Blocks of the docs rendered from records kept as plain files beside the metrics, not as
-DVC outputs: the committed `make repro`'s stage times, the benchmark records, and the outputs of a
-fine-tuning run that played every arm to its budget."""
+DVC outputs: the committed `make repro`'s stage times, the benchmark and diagnosis records, the
+outputs of a fine-tuning run that played every arm to its budget, and the snapshots of the
+CartPole experiment and of Breakout's visual variants."""
 
 from __future__ import annotations
 
 import json
 
-from ktrl.report_collect import ARMS, METRICS, read_csv
-from ktrl.report_tables import finetune_table
-from ktrl.tables import markdown
+from ktrl.report_collect import ARMS, METRICS, load_rows, read_csv
+from ktrl.report_tables import finetune_table, selection_cell, transfer_score
+from ktrl.tables import cell, markdown
 
 
 def stage_times_block() -> str:
@@ -92,3 +93,38 @@ def cartpole_block() -> str:
 def diagnosis_block() -> str:
     """Every record of metrics/diagnosis/ (`python -m ktrl.diagnose`'s output)."""
     return records_block("diagnosis")
+
+
+# Gamrian & Goldberg's visual variants of Breakout, each through exp1-fw-starts-eps (ktrl.presets).
+BREAKOUT_VARIANTS = ("breakout-constant-rectangle", "breakout-moving-square", "breakout-green-lines")
+
+
+def arm_score(e: dict, arm: str) -> str:
+    """An `evaluate` arm's mean ± 95% interval."""
+    return f"{cell(e[f'{arm}_mean_reward'])} ± {cell(e[f'{arm}_ci95'])}"
+
+
+def variants_table(rows: list[dict], names: tuple[str, ...]) -> str:
+    """Each variant's run (those collected): the learner's updates, wall time and kept G_T, then
+    evaluate's arms on the same 30 test games, and the transfer as a share of Q_S's own score."""
+    by_name = {r["name"]: r for r in rows}
+    cells = []
+    for name in names:
+        r = by_name.get(name) or {}
+        e, c = r.get("evaluate"), r.get("correspondence") or {}
+        if not e:
+            continue
+        share = e["transfer_mean_reward"] / e["source_mean_reward"] if e["source_mean_reward"] else None
+        arms = [arm_score(e, k) for k in ("source", "random", "no_correspondence")]
+        cells.append([f"`{name}`", str(r["full_params"]["target.transform"]), cell(c.get("steps")),
+                      cell(c.get("wall_seconds"), 0), selection_cell(r), *arms, transfer_score(e, bold=True),
+                      cell(share, 2)])
+    header = ["experiment", "variant", "updates", "wall s", "selection score of the kept G_T",
+              "Q_S on Breakout", "random", "Q_S on the variant, no G_T", "Q_S through G_T ± 95% CI",
+              "through G_T / Q_S on Breakout"]
+    return "\n".join(markdown(header, cells)) if cells else "(No variant has run yet.)"
+
+
+def variants_block() -> str:
+    """Breakout's visual variants through G_T, from their snapshots in metrics/experiments/."""
+    return variants_table(load_rows(), BREAKOUT_VARIANTS)

@@ -211,7 +211,7 @@ def finetune_table(f: dict[str, Any] | None = None, task: str = "rotated Pong") 
     return "\n".join(lines)
 
 
-def _selection(r: dict[str, Any]) -> str:
+def selection_cell(r: dict[str, Any]) -> str:
     """The kept G_T's selection score, over how many games (or one game per start), at which update."""
     c, p = r.get("correspondence") or {}, r.get("full_params", {})
     if c.get("best_eval_reward") is None:
@@ -239,7 +239,7 @@ def _run_cells(r: dict[str, Any]) -> list[str]:
     """updates, stopped, wall s, the kept G_T's selection score, test transfer, ratio."""
     c = r.get("correspondence") or {}
     return [cell(c.get("steps")), "yes" if c.get("stopped_early") else "no", cell(c.get("wall_seconds"), 0),
-            _selection(r), *_transfer(r)]
+            selection_cell(r), *_transfer(r)]
 
 
 RUN_HEADER = ["updates", "stopped", "wall s", "selection score of the kept G_T", "test transfer ± 95% CI",
