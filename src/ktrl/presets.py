@@ -14,7 +14,8 @@ each of Pong's 29 starts, `exp1-fw-starts-eps` those games at evaluate's epsilon
 `affint-rot90-invert-joint` the structured generators on Pong seen through those transforms
 (docs/structured.md); `breakout` Breakout as the source task, `breakout-sched` the same with
 a schedule of its own, and `breakout-constant-rectangle`, `breakout-moving-square` and
-`breakout-green-lines` its visual variants through `exp1-fw-starts-eps` (docs/targets.md).
+`breakout-green-lines` its visual variants through `exp1-fw-starts-eps`, and
+`breakout-green-lines-finetune` the fine-tuning arms on the last (docs/targets.md).
 """
 
 from __future__ import annotations
@@ -170,6 +171,10 @@ PRESETS.update({f"breakout-{variant.replace('_', '-')}": {**PRESETS["exp1-fw-sta
                                                           "target.transform": variant, **extra}
                 for variant, extra in (("constant_rectangle", {}), ("moving_square", {"memory.num_envs": 4}),
                                        ("green_lines", {}))})
+# The fine-tuning arms on green lines (transfer through its G_T, naive, scratch), 600,000 agent
+# steps each.
+PRESETS["breakout-green-lines-finetune"] = {**PRESETS["breakout-green-lines"],
+                                            "finetune.total_steps": 600_000}
 
 
 def apply(params: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
