@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any
 
 import numpy as np
 import torch
@@ -26,7 +27,6 @@ from torch import nn
 from ktrl.cli import run_stage, stage_parser
 from ktrl.cyclegan import Batch, make_models, sample_batch
 from ktrl.errors import KtError
-from ktrl.formats.base import SearchedLayer
 from ktrl.formats.registry import load_env_model, state_format
 from ktrl.gan_losses import model_loss
 from ktrl.memory import read_memory
@@ -34,11 +34,10 @@ from ktrl.params import load_params
 from ktrl.runtime import seed_everything
 
 
-def angle_loss(g_t: nn.Module, layer: SearchedLayer, env_model: nn.Module, batch: Batch,
-               degrees: float) -> float:
-    """L_M of the batch with G_T's rotation at `degrees`."""
+def angle_loss(g_t: nn.Module, layer: Any, env_model: nn.Module, batch: Batch, degrees: float) -> float:
+    """L_M of the batch with G_T's rotation layer (`StateFormat.angle_layer`) at `degrees`."""
     with torch.no_grad():
-        layer.searched.copy_(torch.tensor(math.radians(degrees)))
+        layer.angle.copy_(torch.tensor(math.radians(degrees)))
         return float(model_loss(env_model, g_t(batch.real_t), batch.action_t, g_t(batch.next_t)))
 
 
@@ -82,7 +81,7 @@ def main(argv: list[str] | None = None) -> None:
     mem_s, _ = read_memory(args.source_memory, expect={"role": "source", "state_format": fmt.name})
     mem_t, attrs_t = read_memory(args.target_memory, expect={"role": "target", "state_format": fmt.name})
     g_t = make_models(c, torch.device("cpu"), fmt, mem_t.obs.shape[1:]).g_t
-    layer = next((x for x in fmt.search_layers(g_t) if hasattr(x, "angle")), None)
+    layer = fmt.angle_layer(g_t)
     if layer is None:
         raise KtError(f"correspondence.generator: {c.generator!r} has no rotation layer to scan")
     angles = np.arange(-180.0 + args.step, 180.0 + args.step / 2, args.step)
@@ -96,12 +95,13 @@ def main(argv: list[str] | None = None) -> None:
             return angle_loss(g_t, layer, env_model, batch, degrees)
 
         start = time.perf_counter()
-        losses = np.array([loss_at(a) for a in angles])
-        seconds = (time.perf_counter() - start) / len(angles)
-        best_angle = float(angles[int(np.argmin(losses))])
-        far = circular_distance(angles, best_angle) > 45.0
-        floor_angle, floor = float(angles[far][np.argmin(losses[far])]), float(losses[far].min())
-        lo, hi = window(loss_at, best_angle, floor, args.step)
+        with fmt.searching([g_t]):  # as the search scores it (a ResNet before the rotation skipped)
+            losses = np.array([loss_at(a) for a in angles])
+            seconds = (time.perf_counter() - start) / len(angles)
+            best_angle = float(angles[int(np.argmin(losses))])
+            far = circular_distance(angles, best_angle) > 45.0
+            floor_angle, floor = float(angles[far][np.argmin(losses[far])]), float(losses[far].min())
+            lo, hi = window(loss_at, best_angle, floor, args.step)
         minima = ", ".join(f"{a:+.0f} {v:.4g}" for a, v in local_minima(angles, losses)[:6])
         print(f"batch {k + 1}: local minima (degrees, L_M), lowest first: {minima}")
         print(f"   global minimum {best_angle:+.0f}: {losses.min():.4g}; lowest more than 45 degrees from it "
