@@ -163,6 +163,25 @@ def test_an_experiment_that_learnt_its_own_q_s_is_told_apart_from_one_that_used_
     assert report_collect.made_from_its_own(tmp_path, downstream, *corr)
 
 
+def test_an_experiment_that_finished_no_stage_is_told_apart(tmp_path):
+    import subprocess
+
+    git = ["git", "-C", str(tmp_path), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run(["git", "init", "-q", str(tmp_path)], check=True)
+    lock = ("schema: '2.0'\nstages:\n  train_source:\n    outs:\n"
+            "    - path: models/q_source.pt\n      md5: aaa\n")
+    base = _commit_lock(tmp_path, lock)
+    _write(tmp_path / "params.yaml", "seed: 1\n")  # the experiment's params, stopped in its first stage
+    subprocess.run(git + ["add", "params.yaml"], check=True)
+    subprocess.run(git + ["commit", "-qm", "stopped"], check=True)
+    stopped = subprocess.run(git + ["rev-parse", "HEAD"], capture_output=True, text=True,
+                             check=True).stdout.strip()
+    subprocess.run(git + ["checkout", "-q", base], check=True)
+    finished = _commit_lock(tmp_path, lock.replace("aaa", "bbb"))
+    assert report_collect.ran_nothing(tmp_path, stopped)
+    assert not report_collect.ran_nothing(tmp_path, finished)
+
+
 def test_ablation_table_names_every_other_param_and_keeps_failures():
     rows = [{"name": "default (dvc repro)", "params": {"target.transform": "rot90"}},
             {"name": "exp1-fw", "params": {

@@ -111,13 +111,20 @@ def source_ran(root: Path, rev: str) -> bool:
     return made is not None and made != _lock_md5(root, f"{rev}^", "train_source", "outs", Q_SOURCE)
 
 
+def ran_nothing(root: Path, rev: str) -> bool:
+    """Whether the experiment at `rev` finished no stage: its dvc.lock is its baseline's (the
+    commit's parent), as a run stopped in its first changed stage leaves it. Its outputs are the
+    baseline's, not the experiment's."""
+    return _git_show(root, rev, "dvc.lock") == _git_show(root, f"{rev}^", "dvc.lock")
+
+
 def collect_experiments(root: Path = Path("."), rev: str | None = None, out: Path | None = None,
                         names: set[str] | None = None) -> list[str]:
     """Write metrics/experiments/<name>.json under `out` (default: `root`) for every named
     experiment of `root`'s current commit (or of `rev`, for experiments based on an earlier
     commit; only those in `names`, when given): the params of PARAM_KEYS and every other one that
     the experiment changed from its baseline, all its params (`full_params`), the commit it ran on
-    (`main_rev`) and its metrics."""
+    (`main_rev`) and its metrics. An experiment that finished no stage is left out."""
     out = root if out is None else out
     cmd = ["dvc", "exp", "show", "--json"] + (["--rev", rev] if rev else [])
     proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True)
@@ -129,7 +136,7 @@ def collect_experiments(root: Path = Path("."), rev: str | None = None, out: Pat
         for exp in row.get("experiments") or []:
             for rev in exp.get("revs", []):
                 name, data = rev.get("name"), rev.get("data") or {}
-                if not name or (names is not None and name not in names):
+                if not name or (names is not None and name not in names) or ran_nothing(root, rev["rev"]):
                     continue
                 params = _params_of(data)
                 changed = {k: v for k, v in params.items() if k not in PARAM_KEYS and baseline.get(k) != v}
