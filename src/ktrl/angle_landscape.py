@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -53,7 +54,7 @@ def circular_distance(a: np.ndarray | float, b: float) -> np.ndarray:
     return np.abs((np.asarray(a) - b + 180.0) % 360.0 - 180.0)
 
 
-def window(loss_at, best: float, floor: float, step: float) -> tuple[float, float]:
+def window(loss_at: Callable[[float], float], best: float, floor: float, step: float) -> tuple[float, float]:
     """The contiguous angles around `best` where `loss_at` stays below `floor`, each edge found by
     walking out in `step` and then in tenths of it."""
     edges = []

@@ -199,8 +199,8 @@ def stage_results_block() -> str:
 
 
 def breakout_source_block() -> str:
-    """The Breakout Q_S (the named experiment `breakout`), from its snapshot."""
-    return source_table([r for r in load_rows() if r["name"] == "breakout"])
+    """The Breakout Q_S runs (the named experiments `breakout`, `breakout-sched`), from their snapshots."""
+    return source_table([r for r in load_rows() if r["name"] in ("breakout", "breakout-sched")])
 
 
 def env_model_block() -> str:
