@@ -20,6 +20,7 @@ from ktrl.io import atomic_path
 from ktrl.report_collect import METRICS, default_params, load_rows
 from ktrl.report_records import (
     benchmark_block,
+    breakout_rows,
     cartpole_block,
     diagnosis_block,
     finetune_full_budget_block,
@@ -261,14 +262,7 @@ def headline_block() -> str:
         rows.append([f"the source agent Q_S at the defaults, seeds {seeds} (20 test games each)",
                      _per_seed([r["source"]["eval_mean_reward"] for r in sources]),
                      "[source agent](docs/source-agent.md#the-defaults-at-seeds-0-1-and-2)"])
-    if "breakout" in runs:
-        b = runs["breakout"]["source"]
-        zero = json.loads((METRICS / "zero_shot" / "breakout.json").read_text())["scores"]
-        mean = {k: sum(v) / len(v) for k, v in zero.items()}
-        rows.append(["Breakout: Q_S (its own 20 test games), then on the green-lines variant without G_T, "
-                     "and random play", f"{b['eval_mean_reward']:g} (std {b['eval_std_reward']:.1f}) after "
-                     f"{b['env_steps'] / 1e6:.1f}M steps; {mean['green_lines']:.1f}; {mean['random']:.1f}",
-                     "[targets](docs/targets.md)"])
+    rows += breakout_rows(runs)
     header = ["what (30 test games each, from seeds no other stage plays)", "score ± 95% CI", "more"]
     return "\n".join(markdown(header, rows))
 

@@ -128,3 +128,24 @@ def variants_table(rows: list[dict], names: tuple[str, ...]) -> str:
 def variants_block() -> str:
     """Breakout's visual variants through G_T, from their snapshots in metrics/experiments/."""
     return variants_table(load_rows(), BREAKOUT_VARIANTS)
+
+
+def breakout_rows(runs: dict[str, dict]) -> list[list[str]]:
+    """README's Breakout rows: the newest Breakout Q_S on its own test games, then each variant
+    that ran through G_T, beside Q_S on it without G_T and Q_S on Breakout (30 test games)."""
+    source = next((runs[n] for n in ("breakout-sched", "breakout") if n in runs), None)
+    rows = []
+    if source:
+        b = source["source"]
+        rows.append([f"Breakout, `{source['name']}`: Q_S on its own 20 test games",
+                     f"{cell(b['eval_mean_reward'], 2)} (std {b['eval_std_reward']:.1f}) after "
+                     f"{b['env_steps'] / 1e6:.1f}M steps in {b['train_seconds'] / 60:.0f} min",
+                     "[source agent](docs/source-agent.md#breakout)"])
+    for name in BREAKOUT_VARIANTS:
+        e = (runs.get(name) or {}).get("evaluate")
+        if e:
+            rows.append([f"Breakout's `{runs[name]['full_params']['target.transform']}` variant: Q_S through "
+                         "G_T; without G_T; on Breakout", f"**{transfer_score(e)}**; "
+                         f"{arm_score(e, 'no_correspondence')}; {arm_score(e, 'source')}",
+                         "[targets](docs/targets.md#through-a-learned-g_t)"])
+    return rows
