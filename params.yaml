@@ -117,7 +117,7 @@ correspondence:
   decay_fraction: 0.5
   pool_size: 50
   angle_candidates: 120 # a start every 3 degrees, at a random offset: L_M's minimum at the right
-                        #   angle is about 4.7 degrees wide (docs/correspondence.md)
+                        #   angle is a few degrees wide (python -m ktrl.angle_landscape)
   search_batch: 128
   eval_every: 200
   eval_at_start: false  # true: also evaluate G_T right after the search (update 0); a structured

@@ -201,7 +201,8 @@ def stage_results_block() -> str:
 
 def breakout_source_block() -> str:
     """The Breakout Q_S runs (the named experiments `breakout`, `breakout-sched`), from their snapshots."""
-    return source_table([r for r in load_rows() if r["name"] in ("breakout", "breakout-sched")])
+    by_name = {r["name"]: r for r in load_rows()}
+    return source_table([by_name[n] for n in ("breakout", "breakout-sched") if n in by_name])
 
 
 def env_model_block() -> str:
