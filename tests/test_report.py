@@ -365,12 +365,14 @@ def test_the_variants_table_puts_each_arm_beside_the_transfer_and_its_share_of_q
     run = {"name": "breakout-green-lines", "evaluate": evaluate,
            "correspondence": {"best_eval_reward": 27.1, "best_step": 400, "steps": 400,
                               "wall_seconds": 812.4},
-           "full_params": {"target.transform": "green_lines", "env.noop_max": 30,
+           "full_params": {"target.transform": "green_lines", "env.noop_max": 30, "env.game": "breakout",
                            "correspondence.eval_starts": True}}
-    unfinished = {"name": "breakout-moving-square", "evaluate": None, "full_params": {}}
-    table = variants_table([run, unfinished], ("breakout-moving-square", "breakout-green-lines"))
+    unfinished = {"name": "breakout-moving-square", "evaluate": None, "full_params": {"env.game": "breakout"}}
+    source_alone = {"name": "breakout-sched", "evaluate": None, "full_params": {"env.game": "breakout"}}
+    pong = {**run, "name": "exp1-fw", "full_params": {**run["full_params"], "env.game": "pong"}}
+    table = variants_table([unfinished, run, source_alone, pong])
     row = table.splitlines()[2]
     assert row == ("| `breakout-green-lines` | green_lines | 400 | 812 | 27.1 (29 starts) at 400 "
                    "| 30.0 ± 3.0 | 1.5 ± 0.5 | 1.0 ± 0.4 | **24.00** ± 2.00 | 0.80 |"), table
-    assert len(table.splitlines()) == 3  # the run without evaluate has no row
-    assert variants_table([unfinished], ("breakout-moving-square",)) == "(No variant has run yet.)"
+    assert len(table.splitlines()) == 3  # one row: a run without evaluate, or of Pong, has none
+    assert variants_table([unfinished, source_alone]) == "(No variant has run yet.)"

@@ -14,7 +14,8 @@ each of Pong's 29 starts, `exp1-fw-starts-eps` those games at evaluate's epsilon
 `affint-rot90-invert-joint` the structured generators on Pong seen through those transforms
 (docs/structured.md); `breakout` Breakout as the source task, `breakout-sched` the same with
 a schedule of its own, and `breakout-constant-rectangle`, `breakout-moving-square` and
-`breakout-green-lines` its visual variants through `exp1-fw-starts-eps`, and
+`breakout-green-lines` its visual variants through `exp1-fw-starts-eps` (`-random-ms`: with M_S
+from random play), and
 `breakout-green-lines-finetune` the fine-tuning arms on the last (docs/targets.md).
 """
 
@@ -171,6 +172,11 @@ PRESETS.update({f"breakout-{variant.replace('_', '-')}": {**PRESETS["exp1-fw-sta
                                                           "target.transform": variant, **extra}
                 for variant, extra in (("constant_rectangle", {}), ("moving_square", {"memory.num_envs": 4}),
                                        ("green_lines", {}))})
+# M_S from random play, like M_T: on Breakout Q_S's own play clears bricks that random play never
+# reaches, a difference between the memories that no G_T of the target should learn.
+BREAKOUT_VARIANTS = ("breakout-constant-rectangle", "breakout-moving-square", "breakout-green-lines")
+PRESETS.update({f"{name}-random-ms": {**PRESETS[name], "memory.source_epsilon": 1.0}
+                for name in BREAKOUT_VARIANTS})
 # The fine-tuning arms on green lines (transfer through its G_T, naive, scratch), 600,000 agent
 # steps each.
 PRESETS["breakout-green-lines-finetune"] = {**PRESETS["breakout-green-lines"],

@@ -95,8 +95,11 @@ def diagnosis_block() -> str:
     return records_block("diagnosis")
 
 
-# Gamrian & Goldberg's visual variants of Breakout, each through exp1-fw-starts-eps (ktrl.presets).
-BREAKOUT_VARIANTS = ("breakout-constant-rectangle", "breakout-moving-square", "breakout-green-lines")
+def variant_runs(rows: list[dict]) -> list[dict]:
+    """The runs of Breakout's visual variants through G_T (`breakout-VARIANT...` presets of
+    ktrl.presets) that reached `evaluate`, by name."""
+    return sorted((r for r in rows if r["name"].startswith("breakout-") and r.get("evaluate")
+                   and r.get("full_params", {}).get("env.game") == "breakout"), key=lambda r: r["name"])
 
 
 def arm_score(e: dict, arm: str) -> str:
@@ -104,16 +107,12 @@ def arm_score(e: dict, arm: str) -> str:
     return f"{cell(e[f'{arm}_mean_reward'])} ± {cell(e[f'{arm}_ci95'])}"
 
 
-def variants_table(rows: list[dict], names: tuple[str, ...]) -> str:
-    """Each variant's run (those collected): the learner's updates, wall time and kept G_T, then
+def variants_table(rows: list[dict]) -> str:
+    """Each variant's run through G_T: the learner's updates, wall time and kept G_T, then
     evaluate's arms on the same 30 test games, and the transfer as a share of Q_S's own score."""
-    by_name = {r["name"]: r for r in rows}
     cells = []
-    for name in names:
-        r = by_name.get(name) or {}
-        e, c = r.get("evaluate"), r.get("correspondence") or {}
-        if not e:
-            continue
+    for r in variant_runs(rows):
+        e, c, name = r["evaluate"], r.get("correspondence") or {}, r["name"]
         share = e["transfer_mean_reward"] / e["source_mean_reward"] if e["source_mean_reward"] else None
         arms = [arm_score(e, k) for k in ("source", "random", "no_correspondence")]
         cells.append([f"`{name}`", str(r["full_params"]["target.transform"]), cell(c.get("steps")),
@@ -127,7 +126,7 @@ def variants_table(rows: list[dict], names: tuple[str, ...]) -> str:
 
 def variants_block() -> str:
     """Breakout's visual variants through G_T, from their snapshots in metrics/experiments/."""
-    return variants_table(load_rows(), BREAKOUT_VARIANTS)
+    return variants_table(load_rows())
 
 
 def breakout_rows(runs: dict[str, dict]) -> list[list[str]]:
@@ -141,11 +140,10 @@ def breakout_rows(runs: dict[str, dict]) -> list[list[str]]:
                      f"{cell(b['eval_mean_reward'], 2)} (std {b['eval_std_reward']:.1f}) after "
                      f"{b['env_steps'] / 1e6:.1f}M steps in {b['train_seconds'] / 60:.0f} min",
                      "[source agent](docs/source-agent.md#breakout)"])
-    for name in BREAKOUT_VARIANTS:
-        e = (runs.get(name) or {}).get("evaluate")
-        if e:
-            rows.append([f"Breakout's `{runs[name]['full_params']['target.transform']}` variant: Q_S through "
-                         "G_T; without G_T; on Breakout", f"**{transfer_score(e)}**; "
-                         f"{arm_score(e, 'no_correspondence')}; {arm_score(e, 'source')}",
-                         "[targets](docs/targets.md#through-a-learned-g_t)"])
+    for r in variant_runs(list(runs.values())):
+        e = r["evaluate"]
+        rows.append([f"Breakout's `{r['full_params']['target.transform']}` variant, `{r['name']}`: Q_S "
+                     "through G_T; without G_T; on Breakout", f"**{transfer_score(e)}**; "
+                     f"{arm_score(e, 'no_correspondence')}; {arm_score(e, 'source')}",
+                     "[targets](docs/targets.md#through-a-learned-g_t)"])
     return rows
