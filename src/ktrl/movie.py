@@ -3,6 +3,9 @@ policy argmax_a Q_S(G_T(s), a) on the target task, with the score so far.
 
     python -m ktrl.movie                 metrics/figures/report/transfer.gif from params.yaml,
                                          models/q_source.pt and models/g_target.pt
+    python -m ktrl.movie --preset NAME --q-source Q --g-target G --out X.gif
+                                         the same for a named experiment's models, its target
+                                         task from params.yaml with preset NAME applied
 
 The report writes the same file; this command is for a G_T of one's own (--g-target).
 """
@@ -23,6 +26,7 @@ from ktrl.formats.registry import load_generator, load_qnetwork, state_format
 from ktrl.images import frames_grid, labelled
 from ktrl.io import atomic_path
 from ktrl.params import load_params
+from ktrl.presets import PRESETS, preset_params
 from ktrl.seeds import ILLUSTRATION
 
 MOVIE = Path("metrics/figures/report/transfer.gif")
@@ -32,7 +36,7 @@ def record_transfer(params: Params, q_net: nn.Module, g_t: nn.Module, device: to
                     seed: int) -> tuple[list[np.ndarray], list[str]]:
     """Play one game of the target task (at most `steps` agent steps) with evaluate's epsilon.
     Returns one picture per step, the newest target frame (left) beside G_T of it (right), and
-    the score after that step."""
+    the score after that step (the agent's points against the opponent's, once it has any)."""
     fmt = state_format(params.env)
     if not fmt.pictured:
         raise KtError(f"env.game {params.env.game!r}: the movie shows pictures of states; "
@@ -58,7 +62,7 @@ def record_transfer(params: Params, q_net: nn.Module, g_t: nn.Module, device: to
             points[0] += reward > 0
             points[1] += reward < 0
             pictures.append(frames_grid([np.stack([seen, made])]))
-            scores.append(f"agent {points[0]} : {points[1]} opponent")
+            scores.append(f"agent {points[0]} : {points[1]} opponent" if points[1] else f"score {points[0]}")
             if tracker.update(step.reward, step.terminated | step.truncated):
                 break
             obs = step.obs
@@ -89,12 +93,14 @@ def write_movie(params: Params, q_source: str | Path, g_target: str | Path, path
 def main(argv: list[str] | None = None) -> None:
     def run(args_: list[str] | None) -> None:
         parser = stage_parser(__doc__)
+        parser.add_argument("--preset", choices=sorted(PRESETS), help="params.yaml with this preset applied")
         parser.add_argument("--q-source", default="models/q_source.pt")
         parser.add_argument("--g-target", default="models/g_target.pt")
         parser.add_argument("--out", default=str(MOVIE))
         parser.add_argument("--steps", type=int, default=600, help="agent steps at most (one game)")
         args = parser.parse_args(args_)
-        print(write_movie(load_params(args.params), args.q_source, args.g_target, args.out, args.steps))
+        params = preset_params(args.preset, args.params) if args.preset else load_params(args.params)
+        print(write_movie(params, args.q_source, args.g_target, args.out, args.steps))
 
     run_stage(run, argv, log_dir=None)
 
