@@ -200,9 +200,11 @@ def stage_results_block() -> str:
 
 
 def breakout_source_block() -> str:
-    """The Breakout Q_S runs (the named experiments `breakout`, `breakout-sched`), from their snapshots."""
-    by_name = {r["name"]: r for r in load_rows()}
-    return source_table([by_name[n] for n in ("breakout", "breakout-sched") if n in by_name])
+    """Every run that learnt a Breakout Q_S (`breakout`, `breakout-sched`, then the variant runs
+    whose own train_source ran), from their snapshots."""
+    rows = [r for r in load_rows() if r.get("full_params", {}).get("env.game") == "breakout"]
+    own_runs = ("breakout", "breakout-sched")
+    return source_table(sorted(rows, key=lambda r: (r["name"] not in own_runs, r["name"])))
 
 
 def env_model_block() -> str:

@@ -107,8 +107,11 @@ def _learning(curve: list[dict[str, str]]) -> tuple[str, str]:
     return f"{best:g} at {at / 1e6:.2f}M", f"{points[-1][0]:g}"
 
 
+SOURCE_KEYS = ("seed", "device", "env.", "source.")  # the params train_source reads
+
+
 def source_table(rows: list[dict[str, Any]]) -> str:
-    """Every run that learnt its own Q_S: the params it changed, its agent steps, whether it
+    """Every run that learnt its own Q_S: the params of train_source it changed, its agent steps, whether it
     stopped early, its time, where the time went, its learning curve's best and last means (of
     the last 20 learning games, a point every `source.curve_every` steps) and its 20-game
     evaluation."""
@@ -120,7 +123,7 @@ def source_table(rows: list[dict[str, Any]]) -> str:
         if not r.get("source_ran") or not m:
             continue
         changed = ", ".join(f"{k}={v}" for k, v in sorted(r["params"].items())
-                            if k not in PARAM_KEYS and v is not None) or "–"
+                            if k not in PARAM_KEYS and v is not None and k.startswith(SOURCE_KEYS)) or "–"
         phases = (" / ".join(cell(m.get(f"{k}_seconds"), 0) for k in ("env", "act", "learn"))
                   if "env_seconds" in m else "–")
         stopped = "yes" if m.get("stopped_early") else "no"
