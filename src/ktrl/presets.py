@@ -15,7 +15,7 @@ each of Pong's 29 starts, `exp1-fw-starts-eps` those games at evaluate's epsilon
 (docs/structured.md); `breakout` Breakout as the source task, `breakout-sched` the same with
 a schedule of its own, and `breakout-constant-rectangle`, `breakout-moving-square` and
 `breakout-green-lines` its visual variants through `exp1-fw-starts-eps` (`-random-ms`: with M_S
-from random play), and
+from random play; `-random-ms-no-lm`: that, without L_M), and
 `breakout-green-lines-finetune` the fine-tuning arms on the last (docs/targets.md).
 """
 
@@ -176,6 +176,10 @@ PRESETS.update({f"breakout-{variant.replace('_', '-')}": {**PRESETS["exp1-fw-sta
 # reaches, a difference between the memories that no G_T of the target should learn.
 BREAKOUT_VARIANTS = ("breakout-constant-rectangle", "breakout-moving-square", "breakout-green-lines")
 PRESETS.update({f"{name}-random-ms": {**PRESETS[name], "memory.source_epsilon": 1.0}
+                for name in BREAKOUT_VARIANTS})
+# Without L_M: Breakout's F_S leaves the ball out of the frames it predicts (its env model strip),
+# so L_M pushes G_T to erase the ball.
+PRESETS.update({f"{name}-random-ms-no-lm": {**PRESETS[f"{name}-random-ms"], "lambda_m": 0.0}
                 for name in BREAKOUT_VARIANTS})
 # The fine-tuning arms on green lines (transfer through its G_T, naive, scratch), 600,000 agent
 # steps each.
