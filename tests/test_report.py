@@ -376,3 +376,13 @@ def test_the_variants_table_puts_each_arm_beside_the_transfer_and_its_share_of_q
                    "| 30.0 ± 3.0 | 1.5 ± 0.5 | 1.0 ± 0.4 | **24.00** ± 2.00 | 0.80 |"), table
     assert len(table.splitlines()) == 3  # one row: a run without evaluate, or of Pong, has none
     assert variants_table([unfinished, source_alone]) == "(No variant has run yet.)"
+
+
+def test_the_source_table_names_only_the_params_train_source_reads():
+    source = {"env_steps": 2_000_000, "train_seconds": 600.0, "steps_per_second": 1500.0,
+              "eval_mean_reward": 30.0, "eval_std_reward": 5.0}
+    row = {"name": "v", "source_ran": True, "source": source, "source_curve": [],
+           "params": {"source.total_steps": 2_000_000, "memory.source_epsilon": 1.0, "seed": 3,
+                      "correspondence.filters": 8, "lambda_m": 0.0}}
+    line = report_tables.source_table([row]).splitlines()[2]
+    assert "| seed=3, source.total_steps=2000000 |" in line, line

@@ -178,7 +178,7 @@ BREAKOUT_VARIANTS = ("breakout-constant-rectangle", "breakout-moving-square", "b
 PRESETS.update({f"{name}-random-ms": {**PRESETS[name], "memory.source_epsilon": 1.0}
                 for name in BREAKOUT_VARIANTS})
 # Without L_M: Breakout's F_S leaves the ball out of the frames it predicts (its env model strip),
-# so L_M pushes G_T to erase the ball.
+# so L_M does not tell a G_T that erases the ball from one that keeps it.
 PRESETS.update({f"{name}-random-ms-no-lm": {**PRESETS[f"{name}-random-ms"], "lambda_m": 0.0}
                 for name in BREAKOUT_VARIANTS})
 # The fine-tuning arms on green lines (transfer through its G_T, naive, scratch), 600,000 agent
