@@ -17,7 +17,7 @@ import dvc.api
 from ktrl.errors import KtError
 from ktrl.evaluation import POLICIES, zero_shot_table
 from ktrl.io import atomic_path
-from ktrl.report_collect import METRICS, default_params, load_rows
+from ktrl.report_collect import METRICS, default_params, game_of, load_rows
 from ktrl.report_records import (
     benchmark_block,
     breakout_rows,
@@ -202,7 +202,7 @@ def stage_results_block() -> str:
 def breakout_source_block() -> str:
     """Every run that learnt a Breakout Q_S (`breakout`, `breakout-sched`, then the variant runs
     whose own train_source ran), from their snapshots."""
-    rows = [r for r in load_rows() if r.get("full_params", {}).get("env.game") == "breakout"]
+    rows = [r for r in load_rows() if game_of(r.get("full_params", {})) == "breakout"]
     own_runs = ("breakout", "breakout-sched")
     return source_table(sorted(rows, key=lambda r: (r["name"] not in own_runs, r["name"])))
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import json
 
-from ktrl.report_collect import ARMS, METRICS, load_rows, read_csv
+from ktrl.report_collect import ARMS, METRICS, game_of, load_rows, read_csv
 from ktrl.report_tables import finetune_table, selection_cell, transfer_score
 from ktrl.tables import cell, markdown
 
@@ -99,7 +99,7 @@ def variant_runs(rows: list[dict]) -> list[dict]:
     """The runs of Breakout's visual variants through G_T (`breakout-VARIANT...` presets of
     ktrl.presets) that reached `evaluate`, by name."""
     return sorted((r for r in rows if r["name"].startswith("breakout-") and r.get("evaluate")
-                   and r.get("full_params", {}).get("env.game") == "breakout"), key=lambda r: r["name"])
+                   and game_of(r.get("full_params", {})) == "breakout"), key=lambda r: r["name"])
 
 
 def arm_score(e: dict, arm: str) -> str:
