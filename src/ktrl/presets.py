@@ -16,7 +16,8 @@ each of Pong's 29 starts, `exp1-fw-starts-eps` those games at evaluate's epsilon
 a schedule of its own, and `breakout-constant-rectangle`, `breakout-moving-square` and
 `breakout-green-lines` its visual variants through `exp1-fw-starts-eps` (`-random-ms`: with M_S
 from random play; `-random-ms-no-lm`: that, without L_M), and
-`breakout-green-lines-finetune` the fine-tuning arms on the last (docs/targets.md).
+`breakout-green-lines-finetune` the fine-tuning arms on green lines through the G_T of
+`breakout-green-lines-random-ms-no-lm` (docs/targets.md).
 """
 
 from __future__ import annotations
@@ -181,9 +182,9 @@ PRESETS.update({f"{name}-random-ms": {**PRESETS[name], "memory.source_epsilon": 
 # so L_M does not tell a G_T that erases the ball from one that keeps it.
 PRESETS.update({f"{name}-random-ms-no-lm": {**PRESETS[f"{name}-random-ms"], "lambda_m": 0.0}
                 for name in BREAKOUT_VARIANTS})
-# The fine-tuning arms on green lines (transfer through its G_T, naive, scratch), 600,000 agent
-# steps each.
-PRESETS["breakout-green-lines-finetune"] = {**PRESETS["breakout-green-lines"],
+# The fine-tuning arms on green lines (transfer through the G_T of its -random-ms-no-lm run, naive,
+# scratch), 600,000 agent steps each.
+PRESETS["breakout-green-lines-finetune"] = {**PRESETS["breakout-green-lines-random-ms-no-lm"],
                                             "finetune.total_steps": 600_000}
 
 
