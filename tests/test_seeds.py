@@ -1,5 +1,7 @@
 """Environment seeds: every use has its own range, and no two ranges share a seed."""
 
+from pathlib import Path
+
 import pytest
 
 from ktrl import seeds
@@ -36,3 +38,22 @@ def test_a_resumed_run_plays_games_no_earlier_set_played():
     sets = [range(seeds.resumed(base, n, k), seeds.resumed(base, n, k) + n) for k in (0, 1, 7, 1953)]
     assert all(set(a).isdisjoint(b) for i, a in enumerate(sets) for b in sets[i + 1:])
     assert max(sets[-1]) < seeds.SOURCE_TRAIN.offset + seeds.SOURCE_TRAIN.size
+
+
+def _table_offsets(text: str) -> dict[str, int]:
+    """Range name -> first offset, from the rows of a markdown or docstring table of ranges."""
+    out = {}
+    for line in text.splitlines():
+        cells = [c.strip().strip("`") for c in line.strip().strip("|").split("|")]
+        if len(cells) >= 2 and cells[1].replace(",", "").isdigit():
+            out[cells[0]] = int(cells[1].replace(",", ""))
+    return out
+
+
+EVALUATION_PAGE = Path(__file__).parents[1] / "docs/evaluation.md"
+
+
+@pytest.mark.parametrize("text", [seeds.__doc__, EVALUATION_PAGE.read_text()],
+                         ids=["seeds.py", "docs/evaluation.md"])
+def test_the_tables_of_ranges_in_the_docs_are_the_code_s(text):
+    assert _table_offsets(text) == {r.name: r.offset for r in RANGES}
