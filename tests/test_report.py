@@ -121,22 +121,28 @@ def test_report_renders_figures_and_the_results_page_table(tmp_path, monkeypatch
     assert os.path.isfile(m / "results.md")
 
 
-def test_fine_tuning_metrics_count_only_when_made_from_the_commits_own_g_t(tmp_path):
+def test_fine_tuning_and_evaluate_metrics_count_only_when_made_from_the_commits_own_g_t(tmp_path):
     import subprocess
 
-    def lock(made, used):
+    def lock(made, used, evaluated="aaa"):
         return ("schema: '2.0'\nstages:\n  learn_correspondence:\n    outs:\n"
                 f"    - path: models/g_target.pt\n      md5: {made}\n"
                 "  finetune_transfer:\n    deps:\n"
-                f"    - path: models/g_target.pt\n      md5: {used}\n")
+                f"    - path: models/g_target.pt\n      md5: {used}\n"
+                "  evaluate:\n    deps:\n"
+                f"    - path: models/g_target.pt\n      md5: {evaluated}\n")
 
     subprocess.run(["git", "init", "-q", str(tmp_path)], check=True)
     own = _commit_lock(tmp_path, lock("aaa", "aaa"))
     stale = _commit_lock(tmp_path, lock("bbb", "aaa"))  # G_T learned again, fine-tuning not rerun
+    to_finetune = _commit_lock(tmp_path, lock("bbb", "bbb"))  # run to compare_finetune: evaluate not rerun
     no_finetune = _commit_lock(tmp_path, "schema: '2.0'\nstages: {}\n")
-    assert report_collect.finetune_is_its_own(tmp_path, own)
-    assert not report_collect.finetune_is_its_own(tmp_path, stale)
-    assert not report_collect.finetune_is_its_own(tmp_path, no_finetune)
+    for consumer in ("finetune_transfer", "evaluate"):
+        assert report_collect.uses_its_own_g_t(tmp_path, own, consumer)
+        assert not report_collect.uses_its_own_g_t(tmp_path, no_finetune, consumer)
+    assert not report_collect.uses_its_own_g_t(tmp_path, stale, "finetune_transfer")
+    assert report_collect.uses_its_own_g_t(tmp_path, to_finetune, "finetune_transfer")
+    assert not report_collect.uses_its_own_g_t(tmp_path, to_finetune, "evaluate")
 
 
 def test_an_experiment_that_learnt_its_own_q_s_is_told_apart_from_one_that_used_its_baselines(tmp_path):
@@ -376,6 +382,28 @@ def test_the_variants_table_puts_each_arm_beside_the_transfer_and_its_share_of_q
                    "| 30.0 ± 3.0 | 1.5 ± 0.5 | 1.0 ± 0.4 | **24.00** ± 2.00 | 0.80 |"), table
     assert len(table.splitlines()) == 3  # one row: a run without evaluate, or of Pong, has none
     assert variants_table([unfinished, source_alone]) == "(No variant has run yet.)"
+
+
+def test_the_variant_fine_tuning_block_has_a_table_and_a_figure_for_each_breakout_run_that_fine_tuned():
+    from ktrl.report_records import variant_finetune_tables
+
+    finetune = {"threshold": 30.0, "window_games": 20, "budget_steps": 600_000,
+                "steps_to_threshold_transfer": None, "steps_to_threshold_naive": None,
+                "steps_to_threshold_scratch": 550_000, "training_time_reduction": 0.0,
+                "first_window_reward_transfer": 8.0, "final_window_reward_transfer": 20.5,
+                "last_step_transfer": 600_064}
+    run = {"name": "breakout-green-lines-finetune", "finetune": finetune,
+           "full_params": {"target.transform": "green_lines", "env.game": "breakout"}}
+    pong = {**run, "name": "exp1-fw", "full_params": {"env.game": "pong"}}
+    evaluated = {"name": "breakout-green-lines", "finetune": None, "full_params": run["full_params"]}
+    text = variant_finetune_tables([pong, evaluated, run])
+    assert text.startswith("Fine-tuning on Breakout with green_lines (`breakout-green-lines-finetune`), "
+                           "at most 600,000 agent steps per arm, threshold 30"), text
+    assert "| Q_S∘C, C fixed (transfer) | 8.0 | 20.5 | not reached | 600,064 |" in text
+    assert "| from scratch | – | – | 550,000 | – |" in text
+    assert text.endswith("(../metrics/figures/report/breakout-green-lines-finetune_finetune_curves.png)")
+    assert "exp1-fw" not in text and text.count("Fine-tuning on") == 1
+    assert variant_finetune_tables([pong, evaluated]) == "(No variant has been fine-tuned yet.)"
 
 
 def test_the_source_table_names_only_the_params_train_source_reads():

@@ -98,10 +98,11 @@ def made_from_its_own(root: Path, rev: str, producer: str, path: str, consumer: 
     return made is not None and made == _lock_md5(root, rev, consumer, "deps", path)
 
 
-def finetune_is_its_own(root: Path, rev: str) -> bool:
-    """Whether the fine-tuning metrics at `rev` were made from that commit's G_T (an experiment
-    run up to `evaluate` carries its baseline's)."""
-    return made_from_its_own(root, rev, "learn_correspondence", G_TARGET, "finetune_transfer")
+def uses_its_own_g_t(root: Path, rev: str, consumer: str) -> bool:
+    """Whether `consumer`'s metrics at `rev` were made from that commit's G_T: an experiment run up
+    to `evaluate` carries its baseline's fine-tuning, one run to `compare_finetune` its baseline's
+    `evaluate`."""
+    return made_from_its_own(root, rev, "learn_correspondence", G_TARGET, consumer)
 
 
 def source_ran(root: Path, rev: str) -> bool:
@@ -143,8 +144,10 @@ def collect_experiments(root: Path = Path("."), rev: str | None = None, out: Pat
                 shown = data.get("metrics") or {}
                 metrics = {f: _git_json(root, rev["rev"], f) or shown.get(f, {}).get("data")
                            for f in METRIC_FILES}
-                if not finetune_is_its_own(root, rev["rev"]):
-                    metrics["metrics/finetune.json"] = None
+                for f, consumer in (("metrics/evaluate.json", "evaluate"),
+                                    ("metrics/finetune.json", "finetune_transfer")):
+                    if not uses_its_own_g_t(root, rev["rev"], consumer):
+                        metrics[f] = None
                 ran = source_ran(root, rev["rev"])
                 # A new Q_S that the correspondence did not use: its metrics are the baseline's.
                 own_corr = not ran or made_from_its_own(root, rev["rev"], "train_source", Q_SOURCE,

@@ -129,6 +129,20 @@ def variants_block() -> str:
     return variants_table(load_rows())
 
 
+def variant_finetune_tables(rows: list[dict]) -> str:
+    """The fine-tuning arms on Breakout's visual variants, each run's table and its figure."""
+    runs = [r for r in rows if r.get("finetune") and game_of(r.get("full_params", {})) == "breakout"]
+    return "\n\n".join(
+        finetune_table(r["finetune"], f"Breakout with {r['full_params']['target.transform']} (`{r['name']}`)")
+        + f"\n\n![{r['name']}: the three arms](../metrics/figures/report/{r['name']}_finetune_curves.png)"
+        for r in sorted(runs, key=lambda r: r["name"])) or "(No variant has been fine-tuned yet.)"
+
+
+def variant_finetune_block() -> str:
+    """The fine-tuning arms on Breakout's visual variants, from the snapshots that ran them."""
+    return variant_finetune_tables(load_rows())
+
+
 def breakout_rows(runs: dict[str, dict]) -> list[list[str]]:
     """README's Breakout rows: the newest Breakout Q_S on its own test games, then each variant
     that ran through G_T, beside Q_S on it without G_T and Q_S on Breakout (30 test games)."""
