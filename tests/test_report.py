@@ -414,3 +414,21 @@ def test_the_source_table_names_only_the_params_train_source_reads():
                       "correspondence.filters": 8, "lambda_m": 0.0}}
     line = report_tables.source_table([row]).splitlines()[2]
     assert "| seed=3, source.total_steps=2000000 |" in line, line
+
+
+def test_breakout_runs_that_restored_one_q_s_share_its_row_of_the_source_table(monkeypatch):
+    from ktrl import report_pages
+
+    source = {"env_steps": 2_500_608, "train_seconds": 2687.0, "steps_per_second": 930.0,
+              "eval_mean_reward": 37.05, "eval_std_reward": 10.77}
+
+    def run(name, score, ran=True, game="breakout"):
+        return {"name": name, "source_ran": ran, "source": {**source, "eval_mean_reward": score},
+                "source_curve": [], "params": {}, "full_params": {"env.game": game}}
+
+    rows = [run("breakout-v-finetune", 37.05), run("breakout-v", 37.05), run("breakout-sched", 32.2),
+            run("breakout-w", 32.2, ran=False), run("exp1-fw", 37.05, game="pong")]
+    monkeypatch.setattr(report_pages, "load_rows", lambda: rows)
+    lines = report_pages.breakout_source_block().splitlines()[2:]
+    names = [line.split(" | ")[0] for line in lines]
+    assert names == ["| breakout-sched", "| breakout-v, breakout-v-finetune"]

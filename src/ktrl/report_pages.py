@@ -203,9 +203,14 @@ def stage_results_block() -> str:
 def breakout_source_block() -> str:
     """Every run that learnt a Breakout Q_S (`breakout`, `breakout-sched`, then the variant runs
     whose own train_source ran), from their snapshots."""
-    rows = [r for r in load_rows() if game_of(r.get("full_params", {})) == "breakout"]
+    rows = [r for r in load_rows() if game_of(r.get("full_params", {})) == "breakout" and r.get("source_ran")]
     own_runs = ("breakout", "breakout-sched")
-    return source_table(sorted(rows, key=lambda r: (r["name"] not in own_runs, r["name"])))
+    one_per_q_s: dict[str, dict] = {}  # runs that restored one Q_S from the run-cache share a row
+    for r in sorted(rows, key=lambda r: (r["name"] not in own_runs, r["name"])):
+        key = json.dumps(r["source"], sort_keys=True)
+        shared = one_per_q_s.get(key)
+        one_per_q_s[key] = {**shared, "name": f"{shared['name']}, {r['name']}"} if shared else r
+    return source_table(list(one_per_q_s.values()))
 
 
 def env_model_block() -> str:
