@@ -385,7 +385,7 @@ def test_the_variants_table_puts_each_arm_beside_the_transfer_and_its_share_of_q
 
 
 def test_the_variant_fine_tuning_block_has_a_table_and_a_figure_for_each_breakout_run_that_fine_tuned():
-    from ktrl.report_records import variant_finetune_tables
+    from ktrl.report_records import breakout_rows, variant_finetune_tables
 
     finetune = {"threshold": 30.0, "window_games": 20, "budget_steps": 600_000,
                 "steps_to_threshold_transfer": None, "steps_to_threshold_naive": None,
@@ -404,6 +404,10 @@ def test_the_variant_fine_tuning_block_has_a_table_and_a_figure_for_each_breakou
     assert text.endswith("(../metrics/figures/report/breakout-green-lines-finetune_finetune_curves.png)")
     assert "exp1-fw" not in text and text.count("Fine-tuning on") == 1
     assert variant_finetune_tables([pong, evaluated]) == "(No variant has been fine-tuned yet.)"
+    readme_rows = breakout_rows({r["name"]: r for r in (pong, run)})
+    assert readme_rows == [["Breakout's `green_lines` variant, `breakout-green-lines-finetune`: the last 20 games "
+                            "of fine-tuning (600,000 agent steps at most) through G_T; naive; from scratch",
+                            "20.5; –; –", "[targets](docs/targets.md#fine-tuning-on-a-variant)"]]
 
 
 def test_the_source_table_names_only_the_params_train_source_reads():

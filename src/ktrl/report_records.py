@@ -129,13 +129,18 @@ def variants_block() -> str:
     return variants_table(load_rows())
 
 
+def finetuned_variants(rows: list[dict]) -> list[dict]:
+    """The Breakout runs that ran the fine-tuning arms on a variant, by name."""
+    return sorted((r for r in rows if r.get("finetune") and game_of(r.get("full_params", {})) == "breakout"),
+                  key=lambda r: r["name"])
+
+
 def variant_finetune_tables(rows: list[dict]) -> str:
     """The fine-tuning arms on Breakout's visual variants, each run's table and its figure."""
-    runs = [r for r in rows if r.get("finetune") and game_of(r.get("full_params", {})) == "breakout"]
     return "\n\n".join(
         finetune_table(r["finetune"], f"Breakout with {r['full_params']['target.transform']} (`{r['name']}`)")
         + f"\n\n![{r['name']}: the three arms](../metrics/figures/report/{r['name']}_finetune_curves.png)"
-        for r in sorted(runs, key=lambda r: r["name"])) or "(No variant has been fine-tuned yet.)"
+        for r in finetuned_variants(rows)) or "(No variant has been fine-tuned yet.)"
 
 
 def variant_finetune_block() -> str:
@@ -160,4 +165,10 @@ def breakout_rows(runs: dict[str, dict]) -> list[list[str]]:
                      "through G_T; without G_T; on Breakout", f"**{transfer_score(e)}**; "
                      f"{arm_score(e, 'no_correspondence')}; {arm_score(e, 'source')}",
                      "[targets](docs/targets.md#through-a-learned-g_t)"])
+    for r in finetuned_variants(list(runs.values())):
+        f, last = r["finetune"], (cell(r["finetune"].get(f"final_window_reward_{arm}")) for arm, _, _ in ARMS)
+        rows.append([f"Breakout's `{r['full_params']['target.transform']}` variant, `{r['name']}`: the "
+                     f"last 20 games of fine-tuning ({f['budget_steps']:,} agent steps at most) through G_T; "
+                     "naive; from scratch", "; ".join(last),
+                     "[targets](docs/targets.md#fine-tuning-on-a-variant)"])
     return rows
