@@ -405,8 +405,9 @@ def test_the_variant_fine_tuning_block_has_a_table_and_a_figure_for_each_breakou
     assert "exp1-fw" not in text and text.count("Fine-tuning on") == 1
     assert variant_finetune_tables([pong, evaluated]) == "(No variant has been fine-tuned yet.)"
     readme_rows = breakout_rows({r["name"]: r for r in (pong, run)})
-    assert readme_rows == [["Breakout's `green_lines` variant, `breakout-green-lines-finetune`: the last 20 games "
-                            "of fine-tuning (600,000 agent steps at most) through G_T; naive; from scratch",
+    assert readme_rows == [["Breakout's `green_lines` variant, `breakout-green-lines-finetune`: the last 20 "
+                            "games of fine-tuning (600,000 agent steps at most) through G_T; naive; "
+                            "from scratch",
                             "20.5; –; –", "[targets](docs/targets.md#fine-tuning-on-a-variant)"]]
 
 
