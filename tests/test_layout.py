@@ -92,8 +92,8 @@ PLUMBING = {"ktrl", "ktrl.errors", "ktrl.io", "ktrl.checkpoint", "ktrl.cli", "kt
             "ktrl.modelio", "ktrl.images", "ktrl.tables", "ktrl.progress", "ktrl.runtime", "ktrl.resources",
             "ktrl.unit_range", "ktrl.seeds"}
 KERNEL = {"ktrl.envs", "ktrl.play", "ktrl.env_model_fit"}  # the environments' protocol, play, F_S's fit
-COMMANDS = {"ktrl.angle_landscape", "ktrl.benchmark", "ktrl.diagnose", "ktrl.identity_fit", "ktrl.movie",
-            "ktrl.presets", "ktrl.report", "ktrl.stage_times", "ktrl.sweep", "ktrl.zero_shot"}
+COMMANDS = {"ktrl.angle_landscape", "ktrl.benchmark", "ktrl.diagnose", "ktrl.g_t_check", "ktrl.identity_fit",
+            "ktrl.movie", "ktrl.presets", "ktrl.report", "ktrl.stage_times", "ktrl.sweep", "ktrl.zero_shot"}
 LAYERS = ("plumbing", "kernel", "formats", "method", "commands")
 
 
