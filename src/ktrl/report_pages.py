@@ -25,6 +25,7 @@ from ktrl.report_records import (
     diagnosis_block,
     finetune_full_budget_block,
     stage_times_block,
+    variant_checks_block,
     variant_finetune_block,
     variants_block,
 )
@@ -368,6 +369,7 @@ BLOCKS: dict[str, tuple[Path, Callable[[], str]]] = {
     "zero-shot-breakout": (Path("docs/targets.md"), zero_shot_block("breakout")),
     "breakout-variants": (Path("docs/targets.md"), variants_block),
     "breakout-finetune": (Path("docs/targets.md"), variant_finetune_block),
+    "variant-checks": (Path("docs/targets.md"), variant_checks_block),
     "benchmark": (Path("docs/benchmark.md"), benchmark_block),
     "seeds": (Path("docs/correspondence.md"), seeds_block),
     "structured": (Path("docs/structured.md"), structured_block),

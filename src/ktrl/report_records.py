@@ -24,6 +24,11 @@ def records_block(folder: str) -> str:
     return "\n\n".join(parts)
 
 
+def variant_checks_block() -> str:
+    """Every `python -m ktrl.g_t_check` record of metrics/variants/."""
+    return records_block("variants")
+
+
 def benchmark_block() -> str:
     """Every benchmark record of metrics/benchmark/ (`python -m ktrl.benchmark --out`), its command first."""
     return records_block("benchmark")
