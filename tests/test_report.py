@@ -389,7 +389,7 @@ def test_the_variant_fine_tuning_block_has_a_table_and_a_figure_for_each_breakou
 
     finetune = {"threshold": 30.0, "window_games": 20, "budget_steps": 600_000,
                 "steps_to_threshold_transfer": None, "steps_to_threshold_naive": None,
-                "steps_to_threshold_scratch": 550_000, "training_time_reduction": 0.0,
+                "steps_to_threshold_scratch": 550_000, "training_time_reduction": None,
                 "first_window_reward_transfer": 8.0, "final_window_reward_transfer": 20.5,
                 "last_step_transfer": 600_064}
     run = {"name": "breakout-green-lines-finetune", "finetune": finetune,
@@ -401,6 +401,7 @@ def test_the_variant_fine_tuning_block_has_a_table_and_a_figure_for_each_breakou
                            "at most 600,000 agent steps per arm, threshold 30"), text
     assert "| Q_S∘C, C fixed (transfer) | 8.0 | 20.5 | not reached | 600,064 |" in text
     assert "| from scratch | – | – | 550,000 | – |" in text
+    assert "training_time_reduction: none, the transfer arm did not reach the threshold" in text
     assert text.endswith("(../metrics/figures/report/breakout-green-lines-finetune_finetune_curves.png)")
     assert "exp1-fw" not in text and text.count("Fine-tuning on") == 1
     assert variant_finetune_tables([pong, evaluated]) == "(No variant has been fine-tuned yet.)"

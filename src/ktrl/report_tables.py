@@ -209,8 +209,11 @@ def finetune_table(f: dict[str, Any] | None = None, task: str = "rotated Pong") 
              *markdown(["arm", "first 20 games", "last 20 games", "steps to threshold", "curve ends at"],
                        cells)]
     red = f.get("training_time_reduction")
-    lines += ["", f"training_time_reduction = 1 - transfer / scratch = **{cell(red, 3)}**"
-              + (" (scratch censored at the budget: a lower bound)" if f.get("scratch_censored") else "")]
+    if red is None:
+        lines += ["", "training_time_reduction: none, the transfer arm did not reach the threshold"]
+    else:
+        lines += ["", f"training_time_reduction = 1 - transfer / scratch = **{cell(red, 3)}**"
+                  + (" (scratch censored at the budget: a lower bound)" if f.get("scratch_censored") else "")]
     return "\n".join(lines)
 
 
