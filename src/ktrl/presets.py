@@ -15,10 +15,9 @@ each of Pong's 29 starts, `exp1-fw-starts-eps` those games at evaluate's epsilon
 (docs/structured.md); `breakout` Breakout as the source task, `breakout-sched` the same with
 a schedule of its own, and `breakout-constant-rectangle`, `breakout-moving-square` and
 `breakout-green-lines` its visual variants through `exp1-fw-starts-eps` (`-random-ms`: with M_S
-from random play; `-random-ms-no-lm`: that, without L_M),
+from random play; `-random-ms-no-lm`: that, without L_M), and
 `breakout-green-lines-finetune` the fine-tuning arms on green lines through the G_T of
-`breakout-green-lines-random-ms-no-lm`, and `breakout-env-model-change50` F_S on Breakout
-with the changing pixels weighted 50 times (docs/targets.md).
+`breakout-green-lines-random-ms-no-lm` (docs/targets.md).
 """
 
 from __future__ import annotations
@@ -183,10 +182,6 @@ PRESETS.update({f"{name}-random-ms": {**PRESETS[name], "memory.source_epsilon": 
 # so L_M does not tell a G_T that erases the ball from one that keeps it.
 PRESETS.update({f"{name}-random-ms-no-lm": {**PRESETS[f"{name}-random-ms"], "lambda_m": 0.0}
                 for name in BREAKOUT_VARIANTS})
-# F_S on Breakout's random M_S with the pixels that change weighted 50 times instead of 5: whether
-# its predicted frames keep the ball (docs/targets.md). Run to train_env_model.
-PRESETS["breakout-env-model-change50"] = {**PRESETS["breakout-green-lines-random-ms-no-lm"],
-                                          "env_model.change_weight": 50.0}
 # The fine-tuning arms on green lines (transfer through the G_T of its -random-ms-no-lm run, naive,
 # scratch), 600,000 agent steps each.
 PRESETS["breakout-green-lines-finetune"] = {**PRESETS["breakout-green-lines-random-ms-no-lm"],
