@@ -56,7 +56,9 @@ def check(params: Params, q_net: torch.nn.Module, g_t: torch.nn.Module, device: 
     act = greedy_policy(q_net, device)
     with fmt.open_envs(params.env, n, seed) as source, \
             fmt.open_envs(params.env, n, seed, params.target) as target:
-        policy = epsilon_greedy(act, params.evaluate.epsilon, source.n_actions, np.random.default_rng(seed))
+        # Explores around the greedy actions of this step, already computed (a_s), not again.
+        policy = epsilon_greedy(lambda _: a_s, params.evaluate.epsilon, source.n_actions,
+                                np.random.default_rng(seed))
         s, t = source.reset(), target.reset()
         last, sums = s, {k: [0.0, 0] for k in PARTS}
         same_g = same_t = 0
