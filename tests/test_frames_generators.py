@@ -10,6 +10,7 @@ from ktrl.formats.frames.generators import (
     ResnetGenerator,
     ResnetRotationGenerator,
     RotationGenerator,
+    build_generator,
     set_fp32_output,
     to_signed,
 )
@@ -168,3 +169,33 @@ def test_the_framewise_generator_never_mixes_the_frames_of_a_stack():
     assert not torch.allclose(y2[:, 0], y[:, 0])
     torch.testing.assert_close(y2[:, 1:], y[:, 1:])
     torch.testing.assert_close(y[:, 2], g.frame(x[:, 2:3])[:, 0])  # one single-frame map for each
+
+
+@pytest.mark.parametrize("framewise", [False, True])
+def test_a_skip_resnet_starts_as_the_exact_identity_and_learns_to_erase_a_patch(framewise):
+    torch.manual_seed(0)
+    g = build_generator("resnet_skip", 4, 1, downsampling=0, framewise=framewise)
+    x = torch.randint(0, 256, (2, 4, 84, 84)).float() / 255.0
+    torch.testing.assert_close(g(x), x, rtol=0, atol=0)
+    # On a dark screen with sparse objects, learn to erase a fixed 2x4 block (a distractor).
+    x = (torch.rand(2, 4, 84, 84) < 0.01).float() * 0.3
+    x[:, :, 40:42, 40:44] = 0.75
+    want = x.clone()
+    want[:, :, 40:42, 40:44] = 0.0
+    opt = torch.optim.Adam(g.parameters(), lr=1e-3)
+    for _ in range(40):
+        opt.zero_grad()
+        loss = ((g(x) - want) ** 2).mean()
+        loss.backward()
+        opt.step()
+    y = g(x).detach()
+    assert float(((y - want) ** 2).mean()) < 0.1 * float(((x - want) ** 2).mean())
+    assert float(y[:, :, 40:42, 40:44].max()) < 0.1
+    assert float(y.min()) >= 0.0 and float(y.max()) <= 1.0
+
+
+def test_a_skip_resnet_needs_as_many_channels_out_as_in_and_other_resnets_keep_their_arch():
+    with pytest.raises(ValueError, match="skip: a generator of 4 channels in gives 1 out"):
+        ResnetGenerator(4, 1, 4, 1, skip=True)
+    assert "skip" not in ResnetGenerator(4, 1, 4, 1, n_actions=6, squash=False).arch  # F_S files as before
+    assert ResnetGenerator(4, 4, 4, 1, skip=True).arch["skip"] is True

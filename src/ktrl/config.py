@@ -181,7 +181,8 @@ class CorrespondenceConfig:
 
     generator: str = field(
         "frames: rotation (one learnable angle), affine (a 2x3 matrix), intensity (a map of grey "
-        "levels), affine+intensity, resnet (the CycleGAN ResNet), resnet_rotation and resnet+affine "
+        "levels), affine+intensity, resnet (the CycleGAN ResNet), resnet_skip (the ResNet's output added "
+        "to its input, the identity at the start), resnet_rotation and resnet+affine "
         "(the ResNet, then the rotation or affine layer); vector states: linear (one affine map), mlp "
         "(two hidden layers)")
     filters: int = field("ResNet generator filters (the paper: 64)", ge=1)

@@ -15,9 +15,9 @@ each of Pong's 29 starts, `exp1-fw-starts-eps` those games at evaluate's epsilon
 (docs/structured.md); `breakout` Breakout as the source task, `breakout-sched` the same with
 a schedule of its own, and `breakout-constant-rectangle`, `breakout-moving-square` and
 `breakout-green-lines` its visual variants through `exp1-fw-starts-eps` (`-random-ms`: with M_S
-from random play; `-random-ms-no-lm`: that, without L_M), and
-`breakout-green-lines-finetune` the fine-tuning arms on green lines through the G_T of
-`breakout-green-lines-random-ms-no-lm` (docs/targets.md).
+from random play; `-random-ms-no-lm`: that, without L_M; `-random-ms-no-lm-skip`: that, with
+G_T and G_S the input plus a learnt change), and `breakout-green-lines-finetune` the fine-tuning
+arms on green lines through the G_T of `breakout-green-lines-random-ms-no-lm` (docs/targets.md).
 """
 
 from __future__ import annotations
@@ -181,6 +181,11 @@ PRESETS.update({f"{name}-random-ms": {**PRESETS[name], "memory.source_epsilon": 
 # Without L_M: Breakout's F_S leaves the ball out of the frames it predicts (its env model strip),
 # so L_M does not tell a G_T that erases the ball from one that keeps it.
 PRESETS.update({f"{name}-random-ms-no-lm": {**PRESETS[f"{name}-random-ms"], "lambda_m": 0.0}
+                for name in BREAKOUT_VARIANTS})
+# The same with G_T and G_S as changes of their input frame (resnet_skip): the identity at the
+# start, so that the ball and paddle, which no variant moves, need not be learnt again.
+PRESETS.update({f"{name}-random-ms-no-lm-skip": {**PRESETS[f"{name}-random-ms-no-lm"],
+                                                 "correspondence.generator": "resnet_skip"}
                 for name in BREAKOUT_VARIANTS})
 # The fine-tuning arms on green lines (transfer through the G_T of its -random-ms-no-lm run, naive,
 # scratch), 600,000 agent steps each.

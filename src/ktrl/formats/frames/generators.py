@@ -3,7 +3,8 @@
 All take and give frame stacks as float32 in [0, 1] (the value range shared with the Q-network):
     (structured.py)     (B,C,H,W) -> (B,C,H,W)   rotation, affine and intensity layers
     ResnetGenerator     (B,C,H,W) -> (B,C',H,W)  the CycleGAN ResNet generator, optionally fed a
-                                                 one-hot action at one residual block (F_S)
+                                                 one-hot action at one residual block (F_S), or
+                                                 added to its input (`skip`)
     FramewiseGenerator  (B,C,H,W) -> (B,C,H,W)   one single-frame ResNet applied to each frame alike
     PatchDiscriminator  (B,C,H,W) -> (B,1,h,w)   PatchGAN logits, one per image patch
 
@@ -12,7 +13,7 @@ for real and generated states. A correspondence generator's last layer and sigmo
 (`out_fp32`), so that it can give any fp32 value a real frame has, and the discriminator maps its
 input to [-1, 1] in fp32 before the first convolution rounds real and fake alike. With a bf16
 sigmoid, a fake background pixel could only be -0.316406 or -0.320312 at the first conv where a
-real one is -0.318359: about 90% of a fake's pixels lay off the value set of real frames.
+real one is -0.318359: most of a fake's pixels would lie off the value set of real frames.
 """
 
 from __future__ import annotations
@@ -51,17 +52,24 @@ class ResnetGenerator(nn.Module):
     residual blocks (and of transposed ones after): CycleGAN's 2 (84 -> 21), or fewer, which keeps
     a residual block's cost (channels double as each side halves) but not its receptive field.
     With `n_actions` > 0 the residual block `action_block` also receives the one-hot action as
-    constant planes (the paper's environment model F).
+    constant planes (the paper's environment model F). With `skip` the output is the input plus the
+    network's last layer, clipped to [0, 1], in place of the sigmoid: a change of the frame rather
+    than a new frame. Its last layer starts at zero (`zero_last_layer`), so the map starts as the
+    identity, and what the target does not change (a ball, a paddle) stays exact unless learned away.
     """
 
     def __init__(self, in_channels: int = 4, out_channels: int = 4, filters: int = 16,
                  blocks: int = 3, norm: str = "instance", n_actions: int = 0, action_block: int = -1,
-                 squash: bool = True, downsampling: int = 2, out_fp32: bool = False):
+                 squash: bool = True, downsampling: int = 2, out_fp32: bool = False, skip: bool = False):
         super().__init__()
+        if skip and in_channels != out_channels:
+            raise ValueError(f"skip: a generator of {in_channels} channels in gives {out_channels} out")
         self.arch = {"in_channels": in_channels, "out_channels": out_channels, "filters": filters,
                      "blocks": blocks, "norm": norm, "n_actions": n_actions, "action_block": action_block,
-                     "squash": squash, "downsampling": downsampling, "out_fp32": out_fp32}
+                     "squash": squash, "downsampling": downsampling, "out_fp32": out_fp32,
+                     **({"skip": True} if skip else {})}
         self.squash = squash
+        self.skip = skip
         self.out_fp32 = out_fp32
         f = filters
         self.n_actions = n_actions
@@ -100,6 +108,9 @@ class ResnetGenerator(nn.Module):
             out = self.up(h)
         # The decoder's padding makes 84 -> 21 -> 84 exact; other sizes are cropped back.
         out = out[..., : x.shape[-2], : x.shape[-1]]
+        if self.skip:
+            with torch.autocast(out.device.type, enabled=False):
+                return (x.float() + out.float()).clamp(0.0, 1.0)
         if not self.squash:
             return out
         if self.out_fp32:
@@ -118,10 +129,10 @@ class FramewiseGenerator(nn.Module):
     """
 
     def __init__(self, filters: int = 16, blocks: int = 3, norm: str = "instance", downsampling: int = 2,
-                 out_fp32: bool = True):
+                 out_fp32: bool = True, skip: bool = False):
         super().__init__()
         self.frame = ResnetGenerator(1, 1, filters, blocks, norm, downsampling=downsampling,
-                                     out_fp32=out_fp32)
+                                     out_fp32=out_fp32, skip=skip)
 
     def frame_map(self) -> Callable[[torch.Tensor], torch.Tensor]:
         return self.frame
@@ -203,6 +214,14 @@ def set_fp32_output(module: nn.Module) -> nn.Module:
     return module
 
 
+def zero_last_layer(module: nn.Module) -> None:
+    """Zero the last convolution of every skip ResNet inside `module`: each then starts as the identity."""
+    for m in module.modules():
+        if isinstance(m, ResnetGenerator) and m.skip:
+            nn.init.zeros_(m.up[-1].weight)
+            nn.init.zeros_(m.up[-1].bias)
+
+
 def init_weights(module: nn.Module, std: float = 0.02) -> None:
     """N(0, 0.02) for conv weights, N(1, 0.02) for norm scales (CycleGAN's and the paper's)."""
     for m in module.modules():
@@ -215,8 +234,8 @@ def init_weights(module: nn.Module, std: float = 0.02) -> None:
             nn.init.zeros_(m.bias)
 
 
-GENERATORS = ("rotation", "resnet", "resnet_rotation", "affine", "intensity", "affine+intensity",
-              "resnet+affine")
+GENERATORS = ("rotation", "resnet", "resnet_skip", "resnet_rotation", "affine", "intensity",
+              "affine+intensity", "resnet+affine")
 STRUCTURED = ("rotation", "affine", "intensity", "affine+intensity")  # no ResNet in them
 
 
@@ -233,10 +252,13 @@ def build_generator(kind: str, filters: int, blocks: int, downsampling: int = 2,
         g = IntensityGenerator()
     elif kind == "affine+intensity":
         g = AffineIntensityGenerator()
-    elif kind == "resnet":
-        g = (FramewiseGenerator(filters, blocks, downsampling=downsampling, out_fp32=True) if framewise
-             else ResnetGenerator(4, 4, filters, blocks, downsampling=downsampling, out_fp32=True))
+    elif kind in ("resnet", "resnet_skip"):
+        skip = kind == "resnet_skip"
+        g = (FramewiseGenerator(filters, blocks, downsampling=downsampling, out_fp32=True, skip=skip)
+             if framewise else
+             ResnetGenerator(4, 4, filters, blocks, downsampling=downsampling, out_fp32=True, skip=skip))
         init_weights(g)
+        zero_last_layer(g)
     elif kind in ("resnet_rotation", "resnet+affine"):
         cls = ResnetRotationGenerator if kind == "resnet_rotation" else ResnetAffineGenerator
         g = cls(4, filters, blocks, downsampling=downsampling, framewise=framewise, out_fp32=True)
