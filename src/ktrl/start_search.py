@@ -22,11 +22,10 @@ def search_start(models: Models, fmt: StateFormat, batch: Batch, q: PreciseQ, en
     """Start the searched layers (angle, affine matrix, intensity map) where the RL terms are lowest,
     found from the data.
 
-    The losses are not convex in these parameters (L_M on Pong has local minima at 0 and at the
-    wrong quarter turn, and a basin of about +-15 degrees around the right one whose floor, where
-    it scores below the wrong turn, is only about 4.7 degrees wide; a reflection is out of reach of
-    gradient steps), so gradient descent from any single start can stall, and the candidates must
-    lie closer together than that floor is wide. Each
+    The losses are not convex in these parameters (L_M on Pong has many local minima in the angle,
+    the right one in a narrow window, measured by `ktrl.angle_landscape` in docs/correspondence.md;
+    a reflection is out of reach of gradient steps), so gradient descent from any single start can
+    stall, and the candidates must lie closer together than that window is wide. Each
     searched layer is set in turn to the candidates of each stage of its search (the rotation:
     `candidates` evenly spaced angles at a random offset); the one where the weighted RL terms
     (everything but the GAN, whose discriminators are untrained here) are lowest is kept: for G_T,
