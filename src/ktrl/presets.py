@@ -10,7 +10,7 @@ recipe at 400 updates and `exp1-fw-no-PART` its ablation, one change of it undon
 `exp1-fw-simple` and `exp2-rr-fw-simple` the recipe with M_S from Q_S's own play, `exp1-fw-long`
 the first up to 1,200 updates with 10 selection games, `exp1-fw-starts` with one selection game from
 each of Pong's 29 starts, `exp1-fw-starts-eps` those games at evaluate's epsilon;
-`affine-rot90`, `affine-zoom`, `affine-shift`, `intensity-invert` and
+`affine-rot90`, `affine-zoom`, `affine-shift`, `affine-hflip`, `affine-vflip`, `intensity-invert` and
 `affint-rot90-invert-joint` the structured generators on Pong seen through those transforms
 (docs/structured.md); `breakout` Breakout as the source task, `breakout-sched` the same with
 a schedule of its own, and `breakout-constant-rectangle`, `breakout-moving-square` and
@@ -80,6 +80,8 @@ PRESETS: dict[str, dict[str, Any]] = {
     "affine-rot90": {"target.transform": "rot90", **STRUCTURED, "correspondence.generator": "affine"},
     "affine-zoom": {"target.transform": "zoom", **STRUCTURED, "correspondence.generator": "affine"},
     "affine-shift": {"target.transform": "shift", **STRUCTURED, "correspondence.generator": "affine"},
+    "affine-hflip": {"target.transform": "hflip", **STRUCTURED, "correspondence.generator": "affine"},
+    "affine-vflip": {"target.transform": "vflip", **STRUCTURED, "correspondence.generator": "affine"},
     "intensity-invert": {"target.transform": "invert", **STRUCTURED,
                          "correspondence.generator": "intensity"},
     "affint-rot90-invert-joint": {"target.transform": "rot90+invert", **STRUCTURED,
