@@ -56,12 +56,14 @@ def main(argv: list[str] | None = None) -> None:
     with atomic_path(args.strips) as tmp:
         tmp.mkdir()
         evals = {e["step"]: e for e in out.eval_curve}
+        games = ("one game from each start" if params.correspondence.eval_starts
+                 else f"{params.correspondence.eval_games} games")
         for step, image in out.strips:
             e = evals.get(step, {})
             angle = f", angle {e['angle']:.2f} deg" if "angle" in e else ""
             score = e.get("eval_reward", float("nan"))
             title = (f"{params.correspondence.generator} G_T, update {step}: Q_S(G_T(s)) scores "
-                     f"{score:.1f} over {params.correspondence.eval_games} games{angle}")
+                     f"{score:.1f} over {games}{angle}")
             save_png(Path(tmp) / f"step_{step:06d}.png", image, scale=fmt.layout.mapping_scale, title=title,
                      rows=fmt.layout.mapping_rows)
     save_generator(args.model, out.best_g_t, {

@@ -119,6 +119,34 @@ def ran_nothing(root: Path, rev: str) -> bool:
     return _git_show(root, rev, "dvc.lock") == _git_show(root, f"{rev}^", "dvc.lock")
 
 
+def _experiment_metrics(root: Path, rev: str, shown: dict[str, Any]
+                        ) -> tuple[dict[str, Any], bool, bool]:
+    """An experiment's METRIC_FILES (None where a file is not its own run's), whether it ran
+    train_source, and whether its correspondence used that Q_S."""
+    metrics = {f: _git_json(root, rev, f) or shown.get(f, {}).get("data") for f in METRIC_FILES}
+    for f, consumer in (("metrics/evaluate.json", "evaluate"),
+                        ("metrics/finetune.json", "finetune_transfer")):
+        if not uses_its_own_g_t(root, rev, consumer):
+            metrics[f] = None
+    ran = source_ran(root, rev)
+    # A new Q_S that the correspondence did not use: its metrics are the baseline's.
+    own_corr = not ran or made_from_its_own(root, rev, "train_source", Q_SOURCE, "learn_correspondence")
+    if not own_corr:
+        metrics = dict.fromkeys(METRIC_FILES)
+    return metrics, ran, own_corr
+
+
+def _copy_strip(root: Path, rev: str, step: int, dst: Path) -> None:
+    """The strip the experiment drew at `step`, from git or the DVC cache, to `dst` (nothing if
+    neither has it)."""
+    path = f"{STRIPS}/step_{step:06d}.png"
+    png = (subprocess.run(["git", "show", f"{rev}:{path}"], cwd=root, capture_output=True).stdout
+           or _dvc_read(root, rev, path))
+    if png:
+        with atomic_path(dst) as tmp:
+            tmp.write_bytes(png)
+
+
 def collect_experiments(root: Path = Path("."), rev: str | None = None, out: Path | None = None,
                         names: set[str] | None = None) -> list[str]:
     """Write metrics/experiments/<name>.json under `out` (default: `root`) for every named
@@ -141,20 +169,7 @@ def collect_experiments(root: Path = Path("."), rev: str | None = None, out: Pat
                     continue
                 params = _params_of(data)
                 changed = {k: v for k, v in params.items() if k not in PARAM_KEYS and baseline.get(k) != v}
-                shown = data.get("metrics") or {}
-                metrics = {f: _git_json(root, rev["rev"], f) or shown.get(f, {}).get("data")
-                           for f in METRIC_FILES}
-                for f, consumer in (("metrics/evaluate.json", "evaluate"),
-                                    ("metrics/finetune.json", "finetune_transfer")):
-                    if not uses_its_own_g_t(root, rev["rev"], consumer):
-                        metrics[f] = None
-                ran = source_ran(root, rev["rev"])
-                # A new Q_S that the correspondence did not use: its metrics are the baseline's.
-                own_corr = not ran or made_from_its_own(root, rev["rev"], "train_source", Q_SOURCE,
-                                                        "learn_correspondence")
-                if not own_corr:
-                    for f in METRIC_FILES:
-                        metrics[f] = None
+                metrics, ran, own_corr = _experiment_metrics(root, rev["rev"], data.get("metrics") or {})
                 write_json(out / EXPERIMENTS / f"{name}.json", {
                     "name": name, "rev": rev["rev"], "main_rev": row.get("rev"),
                     "params": {**{k: params.get(k) for k in PARAM_KEYS}, **changed},
@@ -172,12 +187,7 @@ def collect_experiments(root: Path = Path("."), rev: str | None = None, out: Pat
                                         for arm, _, _ in ARMS} if metrics["metrics/finetune.json"] else {}})
                 best = (metrics["metrics/correspondence.json"] or {}).get("best_step")
                 if best is not None:  # the picture of the kept G_T, as the experiment drew it
-                    png = (subprocess.run(["git", "show", f"{rev['rev']}:{STRIPS}/step_{best:06d}.png"],
-                                          cwd=root, capture_output=True).stdout
-                           or _dvc_read(root, rev["rev"], f"{STRIPS}/step_{best:06d}.png"))
-                    if png:
-                        with atomic_path(out / EXPERIMENT_FIGURES / f"{name}_best_g_t.png") as tmp:
-                            tmp.write_bytes(png)
+                    _copy_strip(root, rev["rev"], best, out / EXPERIMENT_FIGURES / f"{name}_best_g_t.png")
                 collected.append(name)
     return collected
 
