@@ -95,7 +95,7 @@ env_model:
 
 correspondence:
   generator: rotation   # frames: rotation | affine | intensity | affine+intensity | resnet
-                        #   | resnet_rotation | resnet+affine; vector states: linear | mlp
+                        #   | resnet_skip | resnet_rotation | resnet+affine; vector states: linear | mlp
   filters: 16
   blocks: 3
   downsampling: 2       # stride-2 layers of the ResNet generator (CycleGAN's 2)
