@@ -5,7 +5,7 @@ import pytest
 import torch
 from conftest import tiny_params
 
-from ktrl.config import Params, parse
+from ktrl.config import ConfigError, Params, parse
 from ktrl.cyclegan import LossSettings, make_models, make_optimizers, sample_batch, update
 from ktrl.errors import KtError
 from ktrl.formats.frames.env_model import EnvModel
@@ -310,3 +310,25 @@ def test_eval_starts_plays_the_same_game_from_each_start_at_every_evaluation(tmp
     assert explored == [0.5]
     with pytest.raises(KtError, match="correspondence.eval_starts: the vectors format"):
         VECTORS.start_seeds(parse(Params, tiny_params(), "p: ").env, 0)
+
+
+def test_a_dead_zone_changes_only_what_g_t_does_in_use_and_is_refused_off_resnet_skip(tmp_path):
+    params = parse(Params, tiny_params(), "params.yaml: ")
+    plain = dataclasses.replace(params.correspondence, generator="resnet_skip", framewise=True)
+    zoned = dataclasses.replace(plain, dead_zone=0.06)
+    built = []
+    for cfg in (plain, zoned):
+        torch.manual_seed(0)
+        built.append((make_models(cfg, torch.device("cpu"), FRAMES, (4, 84, 84)), torch.rand(3)))
+    (a, after_a), (b, after_b) = built
+    torch.testing.assert_close(after_b, after_a)  # one RNG stream, as without a dead zone
+    for x, y in zip(a.generators() + a.discriminators(), b.generators() + b.discriminators(), strict=True):
+        for k, v in x.state_dict().items():
+            torch.testing.assert_close(y.state_dict()[k], v)
+    assert b.g_t.arch["dead_zone"] == 0.06 and "dead_zone" not in a.g_t.arch
+    save_generator(tmp_path / "g.pt", b.g_t, {"best_eval_reward": 0.0})
+    assert load_generator(tmp_path / "g.pt").frame.dead_zone == 0.06
+    for kind in ("resnet", "rotation"):
+        with pytest.raises(ConfigError, match=f"correspondence.dead_zone: 0.06 applies to the change of "
+                                              f"generator resnet_skip, not '{kind}'; use 0"):
+            make_models(dataclasses.replace(zoned, generator=kind), torch.device("cpu"), FRAMES, (4, 84, 84))

@@ -15,6 +15,7 @@ from ktrl.formats.frames.generators import (
     to_signed,
 )
 from ktrl.formats.frames.transforms import apply_transform
+from ktrl.formats.registry import load_generator, save_generator
 
 
 def test_shapes_and_value_ranges():
@@ -199,3 +200,31 @@ def test_a_skip_resnet_needs_as_many_channels_out_as_in_and_other_resnets_keep_t
         ResnetGenerator(4, 1, 4, 1, skip=True)
     assert "skip" not in ResnetGenerator(4, 1, 4, 1, n_actions=6, squash=False).arch  # F_S files as before
     assert ResnetGenerator(4, 4, 4, 1, skip=True).arch["skip"] is True
+
+
+def test_a_skip_resnets_dead_zone_snaps_small_changes_in_use_only_and_round_trips(tmp_path):
+    torch.manual_seed(0)
+    g = build_generator("resnet_skip", 4, 1, downsampling=0, framewise=True, dead_zone=0.06)
+    last = g.frame.up[-1]
+    torch.nn.init.zeros_(last.weight)
+    x = torch.full((1, 4, 84, 84), 0.5)
+    x[:, :, 10:12, 10:14] = 0.8  # a bright block that the change below darkens by more than 0.06
+    with torch.no_grad():
+        last.bias.fill_(-0.03)  # a haze over the whole frame
+        torch.testing.assert_close(g.train()(x), x - 0.03)  # learning sees the raw change
+        torch.testing.assert_close(g.eval()(x), x, rtol=0, atol=0)  # in use the haze is gone
+        last.bias.fill_(-0.3)
+        torch.testing.assert_close(g.eval()(x), x - 0.3)  # a change above the zone stays whole
+    assert g.arch["dead_zone"] == 0.06
+    save_generator(tmp_path / "g.pt", g, {"generator": "resnet_skip"})
+    back = load_generator(tmp_path / "g.pt")
+    assert back.frame.dead_zone == 0.06
+    torch.testing.assert_close(back.eval()(x), g.eval()(x))
+    assert "dead_zone" not in build_generator("resnet_skip", 4, 1, downsampling=0).arch  # files as before
+
+
+def test_a_dead_zone_belongs_to_a_skip_generator_alone():
+    with pytest.raises(ValueError, match="dead_zone: 0.05 applies to resnet_skip, not 'resnet'"):
+        build_generator("resnet", 4, 1, dead_zone=0.05)
+    with pytest.raises(ValueError, match="dead_zone: 0.05 applies to a skip generator's change only"):
+        ResnetGenerator(4, 4, 4, 1, dead_zone=0.05)

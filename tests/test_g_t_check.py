@@ -1,9 +1,11 @@
 """ktrl.g_t_check on real Pong: paired source and target games, Q_S's actions and G_T's errors."""
 
+import json
 import math
 
 import pytest
 import torch
+import yaml
 from conftest import tiny_params
 
 from ktrl import g_t_check
@@ -11,6 +13,7 @@ from ktrl.config import Params, parse
 from ktrl.errors import KtError
 from ktrl.formats.frames.generators import build_generator
 from ktrl.formats.frames.networks import QNetwork
+from ktrl.formats.registry import save_generator, save_qnetwork
 
 
 def _run(angle_degrees: float, steps: int = 6) -> dict:
@@ -47,3 +50,27 @@ def test_a_g_t_that_leaves_the_target_as_it_is_errs_where_the_transform_changed_
 def test_no_steps_is_refused():
     with pytest.raises(KtError, match="--steps"):
         g_t_check.main(["--steps", "0"])
+
+
+def test_a_dead_zone_given_to_the_check_removes_a_skip_g_ts_faint_haze(tmp_path, capsys):
+    data = tiny_params()
+    data["target"]["transform"] = "identity"
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+    params = parse(Params, data, "params.yaml: ")
+    torch.manual_seed(0)
+    save_qnetwork(tmp_path / "q.pt", QNetwork(6, params.source.width, params.source.layer_norm), {})
+    g = build_generator("resnet_skip", 4, 1, downsampling=0, framewise=True)
+    with torch.no_grad():
+        g.frame.up[-1].bias.fill_(0.03)  # a faint change over the whole frame, nothing else
+    save_generator(tmp_path / "g.pt", g, {})
+    common = ["--params", str(tmp_path / "params.yaml"), "--q-source", str(tmp_path / "q.pt"),
+              "--g-target", str(tmp_path / "g.pt"), "--steps", "3"]
+    for extra, out in (([], "plain.json"), (["--dead-zone", "0.06"], "zoned.json")):
+        g_t_check.main([*common, *extra, "--out", str(tmp_path / out)])
+    plain, zoned = (json.loads((tmp_path / n).read_text()) for n in ("plain.json", "zoned.json"))
+    assert plain["mean_abs_error"]["the rest"] == pytest.approx(0.03, abs=1e-6)
+    assert zoned["mean_abs_error"]["every element"] == 0.0 and zoned["same_action_through_g_t"] == 1.0
+    assert zoned["dead_zone"] == 0.06 and "dead_zone" not in plain
+    assert "G_T's dead zone 0.06" in capsys.readouterr().out
+    with pytest.raises(KtError, match=r"--dead-zone: 1.0; give a value in \[0, 1\)"):
+        g_t_check.main([*common, "--dead-zone", "1.0"])

@@ -195,6 +195,8 @@ class CorrespondenceConfig:
     disc_layers: int = field("PatchGAN strided layers (the paper: 3)", ge=1)
     hidden: int = field("hidden units of the MLP generator (vector states)", ge=1)
     disc_hidden: int = field("hidden units of the MLP discriminator (vector states)", ge=1)
+    dead_zone: float = field("resnet_skip: in use (eval mode), changes of a frame smaller than this are "
+                             "zero; learning sees the raw change (0: off)", ge=0.0, lt=1.0)
     cycle_change_weight: float = field("extra weight of L_cyc at the pixels that move within a frame "
                                        "stack (0: the paper's unweighted L_cyc)", ge=0.0)
     feature_weight: float = field("weight of L_F, L1 between Q_S's convolution features of a source "

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ktrl.config import CorrespondenceConfig, Params
+from ktrl.config import ConfigError, CorrespondenceConfig, Params
 from ktrl.formats.base import SearchedLayer, StateFormat
 from ktrl.gan_losses import (
     cycle_loss,
@@ -48,10 +48,31 @@ class Models:
         return [self.d_s, self.d_t]
 
 
+def with_dead_zone(g: nn.Module, kind: str, fmt: StateFormat, dead_zone: float) -> nn.Module:
+    """Generator g of `kind` built again from its arch with `dead_zone` (0: none), as a file that
+    holds one is loaded, with g's weights; the RNG stream is left as it was."""
+    arch = {k: v for k, v in g.arch.items() if k not in ("kind", "dead_zone")}
+    try:
+        with torch.random.fork_rng(devices=[]):
+            zoned = fmt.build_generator(kind, **arch, **({"dead_zone": dead_zone} if dead_zone else {}))
+    except (TypeError, ValueError):
+        raise ConfigError(f"correspondence.dead_zone: {dead_zone} applies to the change of generator "
+                          f"resnet_skip, not {kind!r}; use 0") from None
+    zoned.load_state_dict(g.state_dict())
+    return zoned.train(g.training)
+
+
+def _generator(cfg: CorrespondenceConfig, fmt: StateFormat, obs_shape: tuple[int, ...]) -> nn.Module:
+    """The format's generator of cfg, with cfg.dead_zone: the weights and the RNG stream of the
+    same generator without one."""
+    g = fmt.generator(cfg, obs_shape)
+    return with_dead_zone(g, cfg.generator, fmt, cfg.dead_zone) if cfg.dead_zone else g
+
+
 def make_models(cfg: CorrespondenceConfig, device: torch.device, fmt: StateFormat,
                 obs_shape: tuple[int, ...]) -> Models:
     """G_S, G_T, D_S, D_T of the state format, built in that order (one RNG stream)."""
-    g_s, g_t = fmt.generator(cfg, obs_shape), fmt.generator(cfg, obs_shape)
+    g_s, g_t = _generator(cfg, fmt, obs_shape), _generator(cfg, fmt, obs_shape)
     d_s, d_t = fmt.discriminator(cfg, obs_shape), fmt.discriminator(cfg, obs_shape)
     return Models(g_s.to(device), g_t.to(device), d_s.to(device), d_t.to(device))
 

@@ -3,6 +3,7 @@ and the target task played side by side from the same seeds with the same action
 target state t is T(s) of a known source state s.
 
     python -m ktrl.g_t_check --preset NAME --q-source Q --g-target G [--steps 300] [--out X.json]
+                             [--dead-zone Z]
 
 Q_S acts epsilon-greedily (evaluate.epsilon) on s, in `evaluate.num_envs` games from the
 illustration seeds. It prints, over every step:
@@ -11,6 +12,8 @@ illustration seeds. It prints, over every step:
 - the mean absolute error |G_T(t) - s| in [0, 1] units, over every element of the state, over
   the elements the transform changed (t != s: a distractor, for Breakout's variants), over the
   elements of s that changed since the last step (a ball, a paddle) and over the rest.
+`--dead-zone Z` checks a resnet_skip G_T with the dead zone Z (correspondence.dead_zone) in place
+of its own: how much of its error is a faint change over the whole frame.
 A target task that is not the source seen through a map (another `target.env`) gets a one-line
 error at the first step whose rewards differ.
 """
@@ -25,6 +28,7 @@ import torch
 
 from ktrl.cli import run_stage, stage_parser
 from ktrl.config import Params
+from ktrl.cyclegan import with_dead_zone
 from ktrl.errors import KtError
 from ktrl.formats.registry import check_model_fits, load_generator, load_qnetwork, state_format
 from ktrl.io import write_json
@@ -88,7 +92,8 @@ def check(params: Params, q_net: torch.nn.Module, g_t: torch.nn.Module, device: 
 def report(r: dict[str, Any]) -> str:
     """The check as printed: one line of actions, then the errors per part."""
     lines = [f"{r['game']} through {r['transform']}: {r['states']} paired states from seed {r['seed']}, "
-             f"Q_S epsilon {r['epsilon']} on s",
+             f"Q_S epsilon {r['epsilon']} on s"
+             + (f", G_T's dead zone {r['dead_zone']:g}" if "dead_zone" in r else ""),
              f"argmax Q_S the same as on s: through G_T {r['same_action_through_g_t']:.3f}, "
              f"without G_T {r['same_action_without_g_t']:.3f}",
              "mean |G_T(t) - s| in [0, 1]:"]
@@ -106,13 +111,21 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--g-target", default="models/g_target.pt")
     parser.add_argument("--steps", type=int, default=300, help="steps of each of evaluate.num_envs games")
     parser.add_argument("--out", type=Path, help="a JSON file of the figures")
+    parser.add_argument("--dead-zone", type=float, help="a resnet_skip G_T's dead zone in place of its own")
     args = parser.parse_args(argv)
     if args.steps < 1:
         raise KtError(f"--steps: {args.steps}; give at least 1")
+    if args.dead_zone is not None and not 0.0 <= args.dead_zone < 1.0:
+        raise KtError(f"--dead-zone: {args.dead_zone}; give a value in [0, 1)")
     params = preset_params(args.preset, args.params) if args.preset else load_params(args.params)
     device = resolve_device(params.device)
     q_net = check_model_fits(args.q_source, *load_qnetwork(args.q_source, device), params.env)
-    r = check(params, q_net, load_generator(args.g_target, device), device, args.steps)
+    g_t = load_generator(args.g_target, device)
+    if args.dead_zone is not None:
+        g_t = with_dead_zone(g_t, g_t.arch["kind"], state_format(params.env), args.dead_zone)
+    r = check(params, q_net, g_t, device, args.steps)
+    if args.dead_zone is not None:
+        r["dead_zone"] = args.dead_zone
     print(report(r))
     if args.out:
         write_json(args.out, r)

@@ -189,6 +189,12 @@ PRESETS.update({f"{name}-random-ms-no-lm": {**PRESETS[f"{name}-random-ms"], "lam
 PRESETS.update({f"{name}-random-ms-no-lm-skip": {**PRESETS[f"{name}-random-ms-no-lm"],
                                                  "correspondence.generator": "resnet_skip"}
                 for name in BREAKOUT_VARIANTS})
+# The same with the dead zone 0.06 on G_T's change in use (correspondence.dead_zone): the best of 0,
+# 0.03, 0.06, 0.1, 0.2 and 0.3 for the green-lines G_T of the -skip run, on the paired states of the
+# illustration seeds (python -m ktrl.g_t_check --dead-zone), never a test game (docs/targets.md).
+PRESETS.update({f"{name}-random-ms-no-lm-skip-dz": {**PRESETS[f"{name}-random-ms-no-lm-skip"],
+                                                    "correspondence.dead_zone": 0.06}
+                for name in BREAKOUT_VARIANTS})
 # The fine-tuning arms on green lines (transfer through the G_T of its -random-ms-no-lm run, naive,
 # scratch), 600,000 agent steps each.
 PRESETS["breakout-green-lines-finetune"] = {**PRESETS["breakout-green-lines-random-ms-no-lm"],

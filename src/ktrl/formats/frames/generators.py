@@ -56,20 +56,27 @@ class ResnetGenerator(nn.Module):
     network's last layer, clipped to [0, 1], in place of the sigmoid: a change of the frame rather
     than a new frame. Its last layer starts at zero (`zero_last_layer`), so the map starts as the
     identity, and what the target does not change (a ball, a paddle) stays exact unless learned away.
+    In use (eval mode) a skip generator's change smaller than `dead_zone` is snapped to zero, as F_S's
+    is: the faint haze that a learnt change leaves over the whole frame. Learning sees the raw change,
+    so that the zero start still gets a gradient.
     """
 
     def __init__(self, in_channels: int = 4, out_channels: int = 4, filters: int = 16,
                  blocks: int = 3, norm: str = "instance", n_actions: int = 0, action_block: int = -1,
-                 squash: bool = True, downsampling: int = 2, out_fp32: bool = False, skip: bool = False):
+                 squash: bool = True, downsampling: int = 2, out_fp32: bool = False, skip: bool = False,
+                 dead_zone: float = 0.0):
         super().__init__()
         if skip and in_channels != out_channels:
             raise ValueError(f"skip: a generator of {in_channels} channels in gives {out_channels} out")
+        if dead_zone and not skip:
+            raise ValueError(f"dead_zone: {dead_zone} applies to a skip generator's change only")
         self.arch = {"in_channels": in_channels, "out_channels": out_channels, "filters": filters,
                      "blocks": blocks, "norm": norm, "n_actions": n_actions, "action_block": action_block,
                      "squash": squash, "downsampling": downsampling, "out_fp32": out_fp32,
-                     **({"skip": True} if skip else {})}
+                     **({"skip": True} if skip else {}), **({"dead_zone": dead_zone} if dead_zone else {})}
         self.squash = squash
         self.skip = skip
+        self.dead_zone = dead_zone
         self.out_fp32 = out_fp32
         f = filters
         self.n_actions = n_actions
@@ -110,7 +117,10 @@ class ResnetGenerator(nn.Module):
         out = out[..., : x.shape[-2], : x.shape[-1]]
         if self.skip:
             with torch.autocast(out.device.type, enabled=False):
-                return (x.float() + out.float()).clamp(0.0, 1.0)
+                y = (x.float() + out.float()).clamp(0.0, 1.0)
+                if not self.training and self.dead_zone > 0:
+                    y = x.float() + F.hardshrink(y - x.float(), self.dead_zone)
+                return y
         if not self.squash:
             return out
         if self.out_fp32:
@@ -129,10 +139,10 @@ class FramewiseGenerator(nn.Module):
     """
 
     def __init__(self, filters: int = 16, blocks: int = 3, norm: str = "instance", downsampling: int = 2,
-                 out_fp32: bool = True, skip: bool = False):
+                 out_fp32: bool = True, skip: bool = False, dead_zone: float = 0.0):
         super().__init__()
         self.frame = ResnetGenerator(1, 1, filters, blocks, norm, downsampling=downsampling,
-                                     out_fp32=out_fp32, skip=skip)
+                                     out_fp32=out_fp32, skip=skip, dead_zone=dead_zone)
 
     def frame_map(self) -> Callable[[torch.Tensor], torch.Tensor]:
         return self.frame
@@ -240,10 +250,12 @@ STRUCTURED = ("rotation", "affine", "intensity", "affine+intensity")  # no ResNe
 
 
 def build_generator(kind: str, filters: int, blocks: int, downsampling: int = 2,
-                    framewise: bool = False) -> nn.Module:
+                    framewise: bool = False, dead_zone: float = 0.0) -> nn.Module:
     """A frame generator of `kind`; nothing in it is set from the target transform. A ResNet's
-    last layer runs in fp32 (see above)."""
+    last layer runs in fp32 (see above). `dead_zone` applies to resnet_skip alone."""
     g: nn.Module
+    if dead_zone and kind != "resnet_skip":
+        raise ValueError(f"dead_zone: {dead_zone} applies to resnet_skip, not {kind!r}")
     if kind == "rotation":
         g = RotationGenerator()
     elif kind == "affine":
@@ -254,9 +266,11 @@ def build_generator(kind: str, filters: int, blocks: int, downsampling: int = 2,
         g = AffineIntensityGenerator()
     elif kind in ("resnet", "resnet_skip"):
         skip = kind == "resnet_skip"
-        g = (FramewiseGenerator(filters, blocks, downsampling=downsampling, out_fp32=True, skip=skip)
+        g = (FramewiseGenerator(filters, blocks, downsampling=downsampling, out_fp32=True, skip=skip,
+                                dead_zone=dead_zone)
              if framewise else
-             ResnetGenerator(4, 4, filters, blocks, downsampling=downsampling, out_fp32=True, skip=skip))
+             ResnetGenerator(4, 4, filters, blocks, downsampling=downsampling, out_fp32=True, skip=skip,
+                             dead_zone=dead_zone))
         init_weights(g)
         zero_last_layer(g)
     elif kind in ("resnet_rotation", "resnet+affine"):
@@ -268,6 +282,8 @@ def build_generator(kind: str, filters: int, blocks: int, downsampling: int = 2,
     g.arch = {"kind": kind, "filters": filters, "blocks": blocks}
     if kind not in STRUCTURED:
         g.arch.update(downsampling=downsampling, framewise=framewise)
+    if dead_zone:
+        g.arch["dead_zone"] = dead_zone
     return g
 
 
