@@ -10,7 +10,9 @@ from conftest import tiny_params
 
 from ktrl import g_t_check
 from ktrl.config import Params, parse
+from ktrl.cyclegan import with_dead_zone
 from ktrl.errors import KtError
+from ktrl.formats.frames.format import FRAMES
 from ktrl.formats.frames.generators import build_generator
 from ktrl.formats.frames.networks import QNetwork
 from ktrl.formats.registry import save_generator, save_qnetwork
@@ -72,5 +74,9 @@ def test_a_dead_zone_given_to_the_check_removes_a_skip_g_ts_faint_haze(tmp_path,
     assert zoned["mean_abs_error"]["every element"] == 0.0 and zoned["same_action_through_g_t"] == 1.0
     assert zoned["dead_zone"] == 0.06 and "dead_zone" not in plain
     assert "G_T's dead zone 0.06" in capsys.readouterr().out
+    zoned_file = with_dead_zone(g, "resnet_skip", FRAMES, 0.06)
+    save_generator(tmp_path / "g.pt", zoned_file, {})
+    g_t_check.main([*common, "--out", str(tmp_path / "own.json")])
+    assert json.loads((tmp_path / "own.json").read_text()) == zoned  # the file's own dead zone, recorded
     with pytest.raises(KtError, match=r"--dead-zone: 1.0; give a value in \[0, 1\)"):
         g_t_check.main([*common, "--dead-zone", "1.0"])

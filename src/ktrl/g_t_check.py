@@ -13,7 +13,8 @@ illustration seeds. It prints, over every step:
   the elements the transform changed (t != s: a distractor, for Breakout's variants), over the
   elements of s that changed since the last step (a ball, a paddle) and over the rest.
 `--dead-zone Z` checks a resnet_skip G_T with the dead zone Z (correspondence.dead_zone) in place
-of its own: how much of its error is a faint change over the whole frame.
+of its own: how much of its error is a faint change over the whole frame. The dead zone in use,
+given or the file's own, is printed and recorded.
 A target task that is not the source seen through a map (another `target.env`) gets a one-line
 error at the first step whose rewards differ.
 """
@@ -124,8 +125,9 @@ def main(argv: list[str] | None = None) -> None:
     if args.dead_zone is not None:
         g_t = with_dead_zone(g_t, g_t.arch["kind"], state_format(params.env), args.dead_zone)
     r = check(params, q_net, g_t, device, args.steps)
-    if args.dead_zone is not None:
-        r["dead_zone"] = args.dead_zone
+    zone = args.dead_zone if args.dead_zone is not None else g_t.arch.get("dead_zone")
+    if zone is not None:
+        r["dead_zone"] = zone
     print(report(r))
     if args.out:
         write_json(args.out, r)
