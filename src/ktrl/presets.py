@@ -16,8 +16,10 @@ each of Pong's 29 starts, `exp1-fw-starts-eps` those games at evaluate's epsilon
 a schedule of its own, and `breakout-constant-rectangle`, `breakout-moving-square` and
 `breakout-green-lines` its visual variants through `exp1-fw-starts-eps` (`-random-ms`: with M_S
 from random play; `-random-ms-no-lm`: that, without L_M; `-random-ms-no-lm-skip`: that, with
-G_T and G_S the input plus a learnt change), and `breakout-green-lines-finetune` the fine-tuning
-arms on green lines through the G_T of `breakout-green-lines-random-ms-no-lm` (docs/targets.md).
+G_T and G_S the input plus a learnt change; `-skip-dz`: that, with G_T's small changes zero in
+use; `-skip-dz-stack`: that, with G_T and G_S seeing the frame stack, not one frame), and
+`breakout-green-lines-finetune` the fine-tuning arms on green lines through the G_T of
+`breakout-green-lines-random-ms-no-lm` (docs/targets.md).
 """
 
 from __future__ import annotations
@@ -194,6 +196,13 @@ PRESETS.update({f"{name}-random-ms-no-lm-skip": {**PRESETS[f"{name}-random-ms-no
 # illustration seeds (python -m ktrl.g_t_check --dead-zone), never a test game (docs/targets.md).
 PRESETS.update({f"{name}-random-ms-no-lm-skip-dz": {**PRESETS[f"{name}-random-ms-no-lm-skip"],
                                                     "correspondence.dead_zone": 0.06}
+                for name in BREAKOUT_VARIANTS})
+# The same with G_T and G_S seeing the whole frame stack (framewise: false) in place of one frame at a
+# time: the moving square stays put for 1,000 agent steps while the ball moves from frame to frame, and
+# a green line that hides the ball in one frame does not hide it in the next. A frame-wise map sees one
+# frame and can tell neither.
+PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-stack": {**PRESETS[f"{name}-random-ms-no-lm-skip-dz"],
+                                                          "correspondence.framewise": False}
                 for name in BREAKOUT_VARIANTS})
 # The fine-tuning arms on green lines (transfer through the G_T of its -random-ms-no-lm run, naive,
 # scratch), 600,000 agent steps each.
