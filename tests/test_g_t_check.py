@@ -2,6 +2,8 @@
 
 import json
 import math
+import sys
+import textwrap
 
 import pytest
 import torch
@@ -16,6 +18,8 @@ from ktrl.formats.frames.format import FRAMES
 from ktrl.formats.frames.generators import build_generator
 from ktrl.formats.frames.networks import QNetwork
 from ktrl.formats.registry import save_generator, save_qnetwork
+from ktrl.formats.vectors.format import VECTORS
+from ktrl.formats.vectors.networks import MLPQNetwork
 
 
 def _run(angle_degrees: float, steps: int = 6) -> dict:
@@ -80,3 +84,31 @@ def test_a_dead_zone_given_to_the_check_removes_a_skip_g_ts_faint_haze(tmp_path,
     assert json.loads((tmp_path / "own.json").read_text()) == zoned  # the file's own dead zone, recorded
     with pytest.raises(KtError, match=r"--dead-zone: 1.0; give a value in \[0, 1\)"):
         g_t_check.main([*common, "--dead-zone", "1.0"])
+
+
+def test_a_target_env_that_is_not_the_source_seen_through_a_map_is_refused(tmp_path, monkeypatch):
+    """CartPole-v1 beside a build of it, defined outside the project, that pays 2 a step."""
+    (tmp_path / "doublepole.py").write_text(textwrap.dedent('''
+        import gymnasium as gym
+        from gymnasium.envs.classic_control import CartPoleEnv
+
+        class DoublePole(CartPoleEnv):
+            def step(self, action):
+                obs, reward, terminated, truncated, info = super().step(action)
+                return obs, 2 * reward, terminated, truncated, info
+
+        gym.register("DoublePole-v0", entry_point=DoublePole, max_episode_steps=500)
+    '''))
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    data = tiny_params()
+    data["env"]["game"] = "CartPole-v1"
+    data["target"].update(transform="identity", env="doublepole:DoublePole-v0")
+    data["correspondence"]["generator"] = "linear"
+    params = parse(Params, data, "params.yaml: ")
+    torch.manual_seed(0)
+    q = MLPQNetwork(2, 4, params.source.mlp_hidden, params.source.layer_norm)
+    g = VECTORS.generator(params.correspondence, (4,))
+    with pytest.raises(KtError, match="target: step 0 of the paired games scored differently"):
+        g_t_check.check(params, q, g, torch.device("cpu"), 10)
+    sys.modules.pop("doublepole", None)
