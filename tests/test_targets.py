@@ -185,3 +185,27 @@ def test_real_breakout_with_a_variant_differs_only_where_it_is_drawn():
         for _ in range(3):
             step = seen.step(np.array([1]))
         assert seen.steps == 3 and (step.obs[..., 62, 63:67] == 141).all()
+
+
+@pytest.mark.parametrize("name", ["constant_rectangle", "moving_square", "green_lines"])
+def test_the_frame_by_frame_undoing_of_a_variant_gives_back_all_it_did_not_wholly_cover(name, monkeypatch):
+    """targets/undo_variants.py, the ceiling of a frame-wise G_T, on hand-made stacks (one seen as
+    the square moves on): every pixel a block covered in part comes back to within the rounding of
+    its drawing, a pixel it covered wholly is black, and the rest is left as it was."""
+    monkeypatch.chdir(ROOT)
+    undo = FrameTransform(f"{name}+targets.undo_variants:{name}")
+    base = np.zeros((4, 84, 84), np.uint8)
+    base[:, 30:] = np.random.default_rng(0).integers(0, 256, (4, 54, 84))  # the play area, far from black
+    drawn, back = draw_variant(base, name, MOVE_EVERY + 1), undo(base[None], MOVE_EVERY + 1)[0]
+    np.testing.assert_array_equal(back, undo.functions[f"targets.undo_variants:{name}"](drawn))
+    for k in range(4):
+        blocks = {"constant_rectangle": CONSTANT_RECTANGLE, "green_lines": GREEN_LINES,
+                  "moving_square": moving_square(int(k >= 2))}[name]  # seen at steps 998 to 1001
+        cov = sum(coverage(b) for b in blocks)
+        whole, part = cov >= 1 - 1e-9, (cov > 0) & (cov < 1 - 1e-9)
+        assert part.any() and (back[k][whole] == 0).all()
+        assert (back[k][cov == 0] == base[k][cov == 0]).all()
+        # The drawing's rounding, worked back through the share left uncovered, then rounded again.
+        err = (np.abs(back[k][part].astype(int) - base[k][part]) - 0.5) * (1 - cov[part])
+        assert err.max() <= 0.5 + 1e-9
+    assert name != "green_lines" or not whole.any()  # a 1-row line covers 0.8 of a pixel's height at most

@@ -17,7 +17,8 @@ a schedule of its own, and `breakout-constant-rectangle`, `breakout-moving-squar
 `breakout-green-lines` its visual variants through `exp1-fw-starts-eps` (`-random-ms`: with M_S
 from random play; `-random-ms-no-lm`: that, without L_M; `-random-ms-no-lm-skip`: that, with
 G_T and G_S the input plus a learnt change; `-skip-dz`: that, with G_T's small changes zero in
-use; `-skip-dz-stack`: that, with G_T and G_S seeing the frame stack, not one frame), and
+use; `-skip-dz-stack`: that, with G_T and G_S seeing the frame stack, not one frame;
+`-skip-dz-eval100`: `-skip-dz` with its selection games every 100 updates), and
 `breakout-green-lines-finetune` the fine-tuning arms on green lines through the G_T of
 `breakout-green-lines-random-ms-no-lm` (docs/targets.md).
 """
@@ -204,6 +205,11 @@ PRESETS.update({f"{name}-random-ms-no-lm-skip-dz": {**PRESETS[f"{name}-random-ms
 PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-stack": {**PRESETS[f"{name}-random-ms-no-lm-skip-dz"],
                                                           "correspondence.framewise": False}
                 for name in BREAKOUT_VARIANTS})
+# The green-lines -skip-dz run with its selection games every 100 updates, not 200: its selection
+# scores swung by 5 or more from one evaluation to the next (docs/targets.md), so twice the G_Ts
+# are looked at on the selection games before one is kept.
+PRESETS["breakout-green-lines-random-ms-no-lm-skip-dz-eval100"] = {
+    **PRESETS["breakout-green-lines-random-ms-no-lm-skip-dz"], "correspondence.eval_every": 100}
 # The fine-tuning arms on green lines (transfer through the G_T of its -random-ms-no-lm run, naive,
 # scratch), 600,000 agent steps each.
 PRESETS["breakout-green-lines-finetune"] = {**PRESETS["breakout-green-lines-random-ms-no-lm"],
