@@ -367,6 +367,7 @@ BLOCKS: dict[str, tuple[Path, Callable[[], str]]] = {
     "finetune-run": (Path("docs/finetuning.md"), finetune_block),
     "finetune-full-budget": (Path("docs/finetuning.md"), finetune_full_budget_block),
     "zero-shot-breakout": (Path("docs/targets.md"), zero_shot_block("breakout")),
+    "zero-shot-breakout-undone": (Path("docs/targets.md"), zero_shot_block("breakout-undone")),
     "breakout-variants": (Path("docs/targets.md"), variants_block),
     "breakout-finetune": (Path("docs/targets.md"), variant_finetune_block),
     "variant-checks": (Path("docs/targets.md"), variant_checks_block),
