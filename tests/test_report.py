@@ -384,6 +384,22 @@ def test_the_variants_table_puts_each_arm_beside_the_transfer_and_its_share_of_q
     assert variants_table([unfinished, source_alone]) == "(No variant has run yet.)"
 
 
+def test_readme_shows_each_variants_best_run_through_g_t_the_first_name_of_equal_scores():
+    from ktrl.report_records import breakout_rows
+
+    def run(name, variant, score):
+        evaluate = {"transfer_mean_reward": score, "transfer_ci95": 1.0, "source_mean_reward": 30.0,
+                    "source_ci95": 3.0, "no_correspondence_mean_reward": 1.0, "no_correspondence_ci95": 0.4}
+        return {"name": name, "evaluate": evaluate,
+                "full_params": {"target.transform": variant, "env.game": "breakout"}}
+
+    runs = [run("breakout-lines", "green_lines", 20.0), run("breakout-lines-more", "green_lines", 25.0),
+            run("breakout-lines-more-again", "green_lines", 25.0), run("breakout-rect", "constant_rectangle", 10.0)]
+    rows = breakout_rows({r["name"]: r for r in runs})
+    assert [r[0].split("`")[3] for r in rows] == ["breakout-lines-more", "breakout-rect"]
+    assert rows[0][1].startswith("**25.00 ± 1.00**")
+
+
 def test_the_variant_fine_tuning_block_has_a_table_and_a_figure_for_each_breakout_run_that_fine_tuned():
     from ktrl.report_records import breakout_rows, variant_finetune_tables
 
