@@ -199,9 +199,8 @@ PRESETS.update({f"{name}-random-ms-no-lm-skip-dz": {**PRESETS[f"{name}-random-ms
                                                     "correspondence.dead_zone": 0.06}
                 for name in BREAKOUT_VARIANTS})
 # The same with G_T and G_S seeing the whole frame stack (framewise: false) in place of one frame at a
-# time: the moving square stays put for 1,000 agent steps while the ball moves from frame to frame, and
-# a green line that hides the ball in one frame does not hide it in the next. A frame-wise map sees one
-# frame and can tell neither.
+# time: the moving square stays put for 1,000 agent steps while the ball moves from frame to frame,
+# which a frame-wise map, seeing one frame, cannot tell apart.
 PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-stack": {**PRESETS[f"{name}-random-ms-no-lm-skip-dz"],
                                                           "correspondence.framewise": False}
                 for name in BREAKOUT_VARIANTS})
