@@ -394,9 +394,11 @@ def test_readme_shows_each_variants_best_run_through_g_t_the_first_name_of_equal
                 "full_params": {"target.transform": variant, "env.game": "breakout"}}
 
     runs = [run("breakout-lines", "green_lines", 20.0), run("breakout-lines-more", "green_lines", 25.0),
-            run("breakout-lines-more-again", "green_lines", 25.0), run("breakout-rect", "constant_rectangle", 10.0)]
+            run("breakout-lines-more-again", "green_lines", 25.0),
+            run("breakout-rect", "constant_rectangle", 10.0)]
     rows = breakout_rows({r["name"]: r for r in runs})
-    assert [r[0].split("`")[3] for r in rows] == ["breakout-lines-more", "breakout-rect"]
+    names = [r[0].split("`")[3] for r in rows]
+    assert names == ["breakout-lines-more", "breakout-rect"]
     assert rows[0][1].startswith("**25.00 ± 1.00**")
 
 
