@@ -107,6 +107,7 @@ correspondence:
   disc_hidden: 64
   cycle_change_weight: 0.0  # > 0 weights L_cyc's moving pixels (ball, paddles) by 1 + this
   feature_weight: 0.0   # > 0: L1 between Q_S's conv features of s and of G_T(G_S(s))
+  identity_weight: 0.0  # > 0: L1 between s and G_T(s) (and t and G_S(t)), CycleGAN's identity term
   cycle_quantize: false # true: the cycle passes through uint8 grey levels (straight-through)
   cycle_noise: 0.0      # std of noise added before that rounding
   steps: 1200

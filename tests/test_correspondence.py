@@ -71,7 +71,7 @@ def _grad_from(term: str, generator: str) -> float:
     return sum(float(p.grad.abs().sum()) for p in models.g_t.parameters() if p.grad is not None)
 
 
-@pytest.mark.parametrize("term", ["cyc", "q", "m", "f"])
+@pytest.mark.parametrize("term", ["cyc", "q", "m", "f", "id"])
 def test_each_term_reaches_g_t_and_a_zero_weight_removes_it(term):
     assert _grad_from(term, "resnet") > 0.0
     models, opts, pools, batch, q_net, f, weights, cfg = _setup("resnet", {"cyc": 0.0, "q": 0.0, "m": 0.0})
@@ -154,6 +154,7 @@ def test_a_saved_generator_comes_back_with_its_downsampling(tmp_path, kind, fram
 
 @pytest.mark.parametrize("options", [
     {"feature_weight": 1.0},
+    {"identity_weight": 1.0, "cycle_change_weight": 5.0},
     {"cycle_quantize": True, "cycle_noise": 0.01},
     {"framewise": True},
 ])
@@ -163,12 +164,14 @@ def test_every_option_gives_finite_terms_and_leaves_q_s_and_f_s_frozen(options, 
     cfg = dataclasses.replace(cfg, bf16=bf16, **options)
     models = make_models(cfg, torch.device("cpu"), FRAMES, (4, 84, 84))
     opts = make_optimizers(models, cfg)
-    loss = LossSettings({"gan": 1.0, "cyc": 1.0, "q": 1.0, "m": 1.0, "f": cfg.feature_weight},
+    loss = LossSettings({"gan": 1.0, "cyc": 1.0, "q": 1.0, "m": 1.0, "f": cfg.feature_weight,
+                         "id": cfg.identity_weight},
                         cfg.cycle_change_weight, cfg.cycle_quantize, cfg.cycle_noise)
     q_before, f_before, g_before = _state(q_net), _state(f), _state(models.g_t)
     out = update(models, opts, pools, batch, q_net, f, loss, cfg, torch.Generator().manual_seed(0))
     assert all(np.isfinite(v) for v in out.values())
     assert (out["f"] > 0.0) == (cfg.feature_weight > 0.0)
+    assert ("id" in out) == (cfg.identity_weight > 0.0)  # computed, and in the loss curve, only where weighed
     for before, module in ((q_before, q_net), (f_before, f)):
         for k, v in module.state_dict().items():
             torch.testing.assert_close(v, before[k])

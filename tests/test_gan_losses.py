@@ -4,6 +4,7 @@ from ktrl.gan_losses import (
     cycle_loss,
     feature_loss,
     gan_loss,
+    identity_loss,
     mean_frame_distance,
     model_loss,
     motion_weights,
@@ -24,6 +25,17 @@ def test_cycle_loss_by_hand():
     a, b = torch.zeros(1, 2), torch.tensor([[0.5, 1.0]])
     c, d = torch.ones(1, 1), torch.tensor([[0.25]])
     torch.testing.assert_close(cycle_loss(a, b, c, d), torch.tensor(0.75 + 0.75))
+
+
+def test_identity_loss_charges_a_generator_that_changes_a_state_of_its_own_task():
+    # one stack of 2 frames, 1x2 pixels: the left pixel is a moving ball (0 -> 1), the right one a
+    # static 0.5. A G_T that dims the ball to 0.5 in the newest frame changes a source state.
+    s = torch.tensor([[[[0.0, 0.5]], [[1.0, 0.5]]]])
+    dimmed = torch.tensor([[[[0.0, 0.5]], [[0.5, 0.5]]]])
+    assert float(identity_loss(s, s, s, s)) == 0.0  # generators that leave their own task alone
+    # error 0.5 at the moving pixel of one frame, weight 1 + 3: 2 / 4 elements on G_T's side
+    torch.testing.assert_close(identity_loss(s, dimmed, s, s, change_weight=3.0), torch.tensor(0.5))
+    torch.testing.assert_close(identity_loss(s, s, s, dimmed, change_weight=0.0), torch.tensor(0.125))
 
 
 def test_q_loss_by_hand_over_all_actions():

@@ -201,6 +201,8 @@ class CorrespondenceConfig:
                                        "stack (0: the paper's unweighted L_cyc)", ge=0.0)
     feature_weight: float = field("weight of L_F, L1 between Q_S's convolution features of a source "
                                   "state and of its reconstruction (0: off, the paper)", ge=0.0)
+    identity_weight: float = field("weight of L_id, L1 between a source state and G_T's image of it and "
+                                   "between a target state and G_S's (0: off, the paper)", ge=0.0)
     cycle_quantize: bool = field("round G_S's and G_T's outputs to uint8 grey levels (straight-through) "
                                  "before the other generator maps them back in L_cyc, L_Q and L_F")
     cycle_noise: float = field("std of Gaussian noise added to those outputs before the rounding", ge=0.0)

@@ -19,6 +19,7 @@ from torch import nn
 from ktrl.checkpoint import Checkpointer, saved_on_interrupt
 from ktrl.config import CorrespondenceConfig, EnvConfig, Params, TargetConfig
 from ktrl.cyclegan import (
+    OPTIONAL_TERMS,
     TERMS,
     LossSettings,
     Models,
@@ -256,7 +257,7 @@ def learn_correspondence(cfg: CorrespondenceConfig, loss: LossSettings, task: Ta
         while run.state.step < cfg.steps and not run.state.done:
             out = run.update()
             for k, v in out.items():
-                sums[k] += v
+                sums[k] = sums.get(k, 0.0) + v
             count += 1
             step = run.state.step
             rot = task.fmt.angle_layer(run.models.g_t)
@@ -290,6 +291,7 @@ def _outcome(run: Learner, attrs_t: dict[str, Any]) -> CorrespondenceOutcome:
         "stopped_early": state.step < run.cfg.steps,
         "wall_seconds": round(run.log.seconds, 1),
         **{f"final_loss_{k}": final[k] for k in (*TERMS, "d")},
+        **{f"final_loss_{k}": final[k] for k in OPTIONAL_TERMS if k in final},
     }
     metrics.update(fmt.mapping_metrics(best, run.mem_t, attrs_t, run.device))
     rot = fmt.angle_layer(best)

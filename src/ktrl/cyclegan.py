@@ -20,6 +20,7 @@ from ktrl.gan_losses import (
     cycle_loss,
     feature_loss,
     gan_loss,
+    identity_loss,
     model_loss,
     q_loss,
     quantize,
@@ -32,6 +33,8 @@ from ktrl.runtime import bf16_autocast
 from ktrl.unit_range import to_unit
 
 TERMS = ("gan", "cyc", "q", "m", "f")
+# Terms that a run has only where weighed: its loss curve and metrics gain their column.
+OPTIONAL_TERMS = ("id",)
 
 
 @dataclass
@@ -126,7 +129,7 @@ def sample_batch(mem_s: Transitions, mem_t: Transitions, size: int, rng: np.rand
 class LossSettings:
     """Everything the loss terms take besides the networks and the batch."""
 
-    weights: dict[str, float]  # gan (always 1), cyc, q, m (the paper's lambdas), f
+    weights: dict[str, float]  # gan (always 1), cyc, q, m (the paper's lambdas), f, id
     cycle_change_weight: float = 0.0
     cycle_quantize: bool = False
     cycle_noise: float = 0.0
@@ -135,7 +138,8 @@ class LossSettings:
     def of(cls, params: Params) -> LossSettings:
         c = params.correspondence
         return cls({"gan": 1.0, "cyc": params.lambda_cyc, "q": params.lambda_q, "m": params.lambda_m,
-                    "f": c.feature_weight}, c.cycle_change_weight, c.cycle_quantize, c.cycle_noise)
+                    "f": c.feature_weight, "id": c.identity_weight}, c.cycle_change_weight,
+                   c.cycle_quantize, c.cycle_noise)
 
 
 def generator_terms(models: Models, batch: Batch, q: PreciseQ, env_model: nn.Module,
@@ -158,6 +162,9 @@ def generator_terms(models: Models, batch: Batch, q: PreciseQ, env_model: nn.Mod
         # Q_S's features cost two more passes through its convolutions: only when weighed.
         "f": feature_loss(q.features, real_s, rec_s) if loss.weights.get("f", 0.0) > 0.0 else torch.zeros(()),
     }
+    if loss.weights.get("id", 0.0) > 0.0:  # two more generator passes: only when weighed
+        terms["id"] = identity_loss(real_s, models.g_t(real_s), real_t, models.g_s(real_t),
+                                    loss.cycle_change_weight)
     return terms, {"fake_s": fake_s, "fake_t": fake_t}
 
 

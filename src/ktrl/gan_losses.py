@@ -1,7 +1,8 @@
 """Pure loss functions of the RL-specific CycleGAN. Each returns a scalar tensor; callers weight
 them and run backward(). Frames are float32 in [0, 1].
 
-    L = L_GAN + lambda_cyc * L_cyc + lambda_q * L_Q + lambda_m * L_M  (+ lambda_f * L_F, beyond the paper)
+    L = L_GAN + lambda_cyc * L_cyc + lambda_q * L_Q + lambda_m * L_M
+        (+ lambda_f * L_F + lambda_id * L_id, beyond the paper)
 
 Every difference is taken in fp32, whatever dtype autocast gave its two sides: a bf16 Q value of
 order 1 is resolved only to 0.004-0.008, and an error below half of that would have no gradient.
@@ -45,6 +46,15 @@ def cycle_loss(real_s: torch.Tensor, rec_s: torch.Tensor, real_t: torch.Tensor,
         return (rec_s - real_s).abs().mean() + (rec_t - real_t).abs().mean()
     return ((motion_weights(real_s, change_weight) * (rec_s - real_s).abs()).mean()
             + (motion_weights(real_t, change_weight) * (rec_t - real_t).abs()).mean())
+
+
+def identity_loss(real_s: torch.Tensor, same_s: torch.Tensor, real_t: torch.Tensor,
+                  same_t: torch.Tensor, change_weight: float = 0.0) -> torch.Tensor:
+    """L_id = E|G_T(s_S) - s_S| + E|G_S(s_T) - s_T|: each generator leaves a state of its own output
+    task as it is (CycleGAN's identity term, Zhu et al. 2017, beyond this paper), weighted at the
+    moving pixels as L_cyc is. A G_T that dims the ball along with a distractor pays for it on the
+    source states, where G_S cannot make up for it as it can in the cycle."""
+    return cycle_loss(real_s, same_s, real_t, same_t, change_weight)
 
 
 def q_loss(q_net: Callable[[torch.Tensor], torch.Tensor], real_s: torch.Tensor,
@@ -102,5 +112,6 @@ def quantize(x: torch.Tensor, noise: float = 0.0, generator: torch.Generator | N
 
 
 def weighted_sum(terms: dict[str, torch.Tensor], weights: dict[str, float]) -> torch.Tensor:
-    """sum_k weights[k] * terms[k]. A weight of 0 multiplies its term's gradient by 0."""
-    return sum((weights[k] * terms[k] for k in weights), start=torch.zeros(()))
+    """sum_k weights[k] * terms[k] over the weighed terms present (an optional term is computed only
+    where weighed). A weight of 0 multiplies its term's gradient by 0."""
+    return sum((weights[k] * terms[k] for k in weights if k in terms), start=torch.zeros(()))

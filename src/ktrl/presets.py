@@ -209,11 +209,11 @@ PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-stack": {**PRESETS[f"{name}-ran
 # are looked at on the selection games before one is kept.
 PRESETS["breakout-green-lines-random-ms-no-lm-skip-dz-eval100"] = {
     **PRESETS["breakout-green-lines-random-ms-no-lm-skip-dz"], "correspondence.eval_every": 100}
-# The -skip-dz runs with L_cyc's moving pixels weighted by 41 in place of 11 (cycle_change_weight 40):
-# their best G_Ts erred most on the pixels that move (the ball dimmed, the ball under a line), which
-# the source cycle G_T(G_S(s)) = s charges at that weight (docs/targets.md).
-PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-ccw40": {**PRESETS[f"{name}-random-ms-no-lm-skip-dz"],
-                                                          "correspondence.cycle_change_weight": 40.0}
+# The -skip-dz runs with L_id weighted 1 (correspondence.identity_weight): G_T leaves a source state as
+# it is, G_S a target state. The moving square's kept G_T dimmed the ball along with the square, which
+# the cycle lets G_S brighten back; on a source state nothing makes up for it (docs/targets.md).
+PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-id": {**PRESETS[f"{name}-random-ms-no-lm-skip-dz"],
+                                                       "correspondence.identity_weight": 1.0}
                 for name in BREAKOUT_VARIANTS})
 # The fine-tuning arms on green lines (transfer through the G_T of its -random-ms-no-lm run, naive,
 # scratch), 600,000 agent steps each.
