@@ -215,6 +215,13 @@ PRESETS["breakout-green-lines-random-ms-no-lm-skip-dz-eval100"] = {
 PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-id": {**PRESETS[f"{name}-random-ms-no-lm-skip-dz"],
                                                        "correspondence.identity_weight": 1.0}
                 for name in BREAKOUT_VARIANTS})
+# The -skip-dz runs with L_cyc's moving pixels weighted by 41 in place of 11 (cycle_change_weight 40).
+# Under a green line that covers 0.8 of a pixel the ball adds at most 22 of 255 grey levels (0.2 of
+# its 110), which G_T has to give back five times over; the source cycle G_T(G_S(s)) = s charges its
+# error there at that weight.
+PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-ccw40": {**PRESETS[f"{name}-random-ms-no-lm-skip-dz"],
+                                                          "correspondence.cycle_change_weight": 40.0}
+                for name in BREAKOUT_VARIANTS})
 # The fine-tuning arms on green lines (transfer through the G_T of its -random-ms-no-lm run, naive,
 # scratch), 600,000 agent steps each.
 PRESETS["breakout-green-lines-finetune"] = {**PRESETS["breakout-green-lines-random-ms-no-lm"],
