@@ -222,11 +222,6 @@ PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-id": {**PRESETS[f"{name}-random
 PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-ccw40": {**PRESETS[f"{name}-random-ms-no-lm-skip-dz"],
                                                           "correspondence.cycle_change_weight": 40.0}
                 for name in BREAKOUT_VARIANTS})
-# The same at cycle_change_weight 150: a Breakout state's moving pixels are 0.0064 of its elements
-# (g_t_check), so at 1 + 150 they weigh in L_cyc as much as all the rest.
-PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-ccw150": {**PRESETS[f"{name}-random-ms-no-lm-skip-dz"],
-                                                           "correspondence.cycle_change_weight": 150.0}
-                for name in BREAKOUT_VARIANTS})
 # The fine-tuning arms on green lines (transfer through the G_T of its -random-ms-no-lm run, naive,
 # scratch), 600,000 agent steps each.
 PRESETS["breakout-green-lines-finetune"] = {**PRESETS["breakout-green-lines-random-ms-no-lm"],
