@@ -210,8 +210,9 @@ PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-stack": {**PRESETS[f"{name}-ran
 PRESETS["breakout-green-lines-random-ms-no-lm-skip-dz-eval100"] = {
     **PRESETS["breakout-green-lines-random-ms-no-lm-skip-dz"], "correspondence.eval_every": 100}
 # The -skip-dz runs with L_id weighted 1 (correspondence.identity_weight): G_T leaves a source state as
-# it is, G_S a target state. The moving square's kept G_T dimmed the ball along with the square, which
-# the cycle lets G_S brighten back; on a source state nothing makes up for it (docs/targets.md).
+# it is, G_S a target state. The moving square's kept G_T dimmed the ball along with the square; L_id
+# charges such a change on a source state, where G_S cannot make up for it as in the cycle. At weight 1
+# it left G_T's change of the moving pixels as it was (docs/targets.md).
 PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-id": {**PRESETS[f"{name}-random-ms-no-lm-skip-dz"],
                                                        "correspondence.identity_weight": 1.0}
                 for name in BREAKOUT_VARIANTS})
