@@ -223,6 +223,13 @@ PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-id": {**PRESETS[f"{name}-random
 PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-ccw40": {**PRESETS[f"{name}-random-ms-no-lm-skip-dz"],
                                                           "correspondence.cycle_change_weight": 40.0}
                 for name in BREAKOUT_VARIANTS})
+# The -skip-dz-id runs with the moving pixels weighted by 151 (cycle_change_weight 150) in L_cyc and
+# L_id: (1 + 150) x 0.0064 of a state's elements, about as much as all the others. At 11 they held 0.07
+# of either term, and the moving square's G_T changed the ball and paddle of a source state as much as
+# of a target state.
+PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-id-ccw150": {
+    **PRESETS[f"{name}-random-ms-no-lm-skip-dz-id"], "correspondence.cycle_change_weight": 150.0}
+    for name in BREAKOUT_VARIANTS})
 # The fine-tuning arms on green lines (transfer through the G_T of its -random-ms-no-lm run, naive,
 # scratch), 600,000 agent steps each.
 PRESETS["breakout-green-lines-finetune"] = {**PRESETS["breakout-green-lines-random-ms-no-lm"],
