@@ -101,6 +101,7 @@ correspondence:
   downsampling: 2       # stride-2 layers of the ResNet generator (CycleGAN's 2)
   framewise: false      # true: one single-frame ResNet maps each frame of the stack alike
   dead_zone: 0.0        # resnet_skip: in use, changes of a frame smaller than this are zero
+  coords: false         # resnet, resnet_skip: also feed each pixel's row and column (CoordConv)
   disc_filters: 32
   disc_layers: 3
   hidden: 64            # vector-state tasks only, as disc_hidden

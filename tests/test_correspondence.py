@@ -315,6 +315,30 @@ def test_eval_starts_plays_the_same_game_from_each_start_at_every_evaluation(tmp
         VECTORS.start_seeds(parse(Params, tiny_params(), "p: ").env, 0)
 
 
+def test_coords_give_both_generators_the_coordinate_planes_and_are_refused_off_the_resnets(tmp_path):
+    params = parse(Params, tiny_params(), "params.yaml: ")
+    cfg = dataclasses.replace(params.correspondence, generator="resnet_skip", framewise=True, coords=True,
+                              dead_zone=0.06)
+    torch.manual_seed(0)
+    models = make_models(cfg, torch.device("cpu"), FRAMES, (4, 84, 84))
+    for g in models.generators():
+        assert g.arch["coords"] is True and g.arch["dead_zone"] == 0.06 and g.frame.coords
+    x = torch.rand(2, 4, 84, 84)
+    torch.testing.assert_close(models.g_t(x), x, rtol=0, atol=0)  # still the identity at the start
+    save_generator(tmp_path / "g.pt", models.g_t, {"best_eval_reward": 0.0})
+    back = load_generator(tmp_path / "g.pt")
+    assert back.frame.coords and back.frame.dead_zone == 0.06
+    with pytest.raises(ConfigError, match="correspondence.coords: true applies to the frame generators "
+                                          "resnet and resnet_skip, not 'rotation'; use false"):
+        make_models(dataclasses.replace(cfg, generator="rotation", dead_zone=0.0), torch.device("cpu"),
+                    FRAMES, (4, 84, 84))
+    from ktrl.formats.vectors.format import VECTORS
+    with pytest.raises(ConfigError, match="correspondence.coords: true applies to the frame generators "
+                                          "resnet and resnet_skip, not 'mlp'; use false"):
+        make_models(dataclasses.replace(cfg, generator="mlp", dead_zone=0.0), torch.device("cpu"),
+                    VECTORS, (4,))
+
+
 def test_a_dead_zone_changes_only_what_g_t_does_in_use_and_is_refused_off_resnet_skip(tmp_path):
     params = parse(Params, tiny_params(), "params.yaml: ")
     plain = dataclasses.replace(params.correspondence, generator="resnet_skip", framewise=True)

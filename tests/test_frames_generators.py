@@ -228,3 +228,27 @@ def test_a_dead_zone_belongs_to_a_skip_generator_alone():
         build_generator("resnet", 4, 1, dead_zone=0.05)
     with pytest.raises(ValueError, match="dead_zone: 0.05 applies to a skip generator's change only"):
         ResnetGenerator(4, 4, 4, 1, dead_zone=0.05)
+
+
+def test_coordinate_planes_let_a_skip_resnet_change_a_patch_by_where_it_is(tmp_path):
+    torch.manual_seed(0)
+    plain = build_generator("resnet_skip", 4, 1, downsampling=0, framewise=True)
+    placed = build_generator("resnet_skip", 4, 1, downsampling=0, framewise=True, coords=True)
+    assert "coords" not in plain.arch and "coords" not in plain.frame.arch  # files as before
+    assert placed.arch["coords"] is True and placed.frame.down[1].in_channels == 3
+    x = torch.zeros(1, 4, 84, 84)
+    x[:, :, 30:33, 30:33] = 0.5  # the same patch at two places, far from the borders
+    x[:, :, 50:53, 50:53] = 0.5
+    torch.testing.assert_close(placed(x), x, rtol=0, atol=0)  # the identity at the start, as without
+    with torch.no_grad():
+        for g in (plain, placed):
+            torch.nn.init.normal_(g.frame.up[-1].weight, 0.0, 0.05)
+        a, b = plain(x) - x, placed(x) - x
+    torch.testing.assert_close(a[..., 30:33, 30:33], a[..., 50:53, 50:53])  # convolutions: alike
+    assert float((b[..., 30:33, 30:33] - b[..., 50:53, 50:53]).abs().max()) > 1e-3  # by place
+    save_generator(tmp_path / "g.pt", placed, {"generator": "resnet_skip"})
+    back = load_generator(tmp_path / "g.pt")
+    assert back.frame.coords
+    torch.testing.assert_close(back(x), placed(x))
+    with pytest.raises(ValueError, match="coords: applies to resnet and resnet_skip, not 'rotation'"):
+        build_generator("rotation", 4, 1, coords=True)

@@ -197,6 +197,8 @@ class CorrespondenceConfig:
     disc_hidden: int = field("hidden units of the MLP discriminator (vector states)", ge=1)
     dead_zone: float = field("resnet_skip: in use (eval mode), changes of a frame smaller than this are "
                              "zero; learning sees the raw change (0: off)", ge=0.0, lt=1.0)
+    coords: bool = field("resnet, resnet_skip: the first layer also sees each pixel's row and column in "
+                         "[-1, 1] (CoordConv), so that a change can depend on where it is on the screen")
     cycle_change_weight: float = field("extra weight of L_cyc at the pixels that move within a frame "
                                        "stack (0: the paper's unweighted L_cyc)", ge=0.0)
     feature_weight: float = field("weight of L_F, L1 between Q_S's convolution features of a source "

@@ -65,10 +65,23 @@ def with_dead_zone(g: nn.Module, kind: str, fmt: StateFormat, dead_zone: float) 
     return zoned.train(g.training)
 
 
+def with_coords(g: nn.Module, kind: str, fmt: StateFormat) -> nn.Module:
+    """Generator g of `kind` built again from its arch with the coordinate planes (`coords`), its
+    weights drawn next on the RNG stream."""
+    arch = {k: v for k, v in g.arch.items() if k != "kind"}
+    try:
+        return fmt.build_generator(kind, **arch, coords=True).train(g.training)
+    except (TypeError, ValueError):
+        raise ConfigError(f"correspondence.coords: true applies to the frame generators resnet and "
+                          f"resnet_skip, not {kind!r}; use false") from None
+
+
 def _generator(cfg: CorrespondenceConfig, fmt: StateFormat, obs_shape: tuple[int, ...]) -> nn.Module:
-    """The format's generator of cfg, with cfg.dead_zone: the weights and the RNG stream of the
-    same generator without one."""
+    """The format's generator of cfg, with cfg.coords and cfg.dead_zone. Without coords: the weights
+    and the RNG stream of the same generator without a dead zone."""
     g = fmt.generator(cfg, obs_shape)
+    if cfg.coords:
+        g = with_coords(g, cfg.generator, fmt)
     return with_dead_zone(g, cfg.generator, fmt, cfg.dead_zone) if cfg.dead_zone else g
 
 

@@ -230,6 +230,13 @@ PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-ccw40": {**PRESETS[f"{name}-ran
 PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-id-ccw150": {
     **PRESETS[f"{name}-random-ms-no-lm-skip-dz-id"], "correspondence.cycle_change_weight": 150.0}
     for name in BREAKOUT_VARIANTS})
+# The -skip-dz runs with the coordinate planes (correspondence.coords): with no stride-2 layer the
+# frame-wise G_T sees about 25 pixels around each one and maps a patch alike wherever it is, so it
+# cannot tell the moving square, drawn at three places on one band of rows, from a ball of its size
+# elsewhere; its kept G_T dimmed the ball (docs/targets.md).
+PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-xy": {**PRESETS[f"{name}-random-ms-no-lm-skip-dz"],
+                                                       "correspondence.coords": True}
+                for name in BREAKOUT_VARIANTS})
 # The fine-tuning arms on green lines (transfer through the G_T of its -random-ms-no-lm run, naive,
 # scratch), 600,000 agent steps each.
 PRESETS["breakout-green-lines-finetune"] = {**PRESETS["breakout-green-lines-random-ms-no-lm"],

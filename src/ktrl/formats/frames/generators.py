@@ -4,7 +4,8 @@ All take and give frame stacks as float32 in [0, 1] (the value range shared with
     (structured.py)     (B,C,H,W) -> (B,C,H,W)   rotation, affine and intensity layers
     ResnetGenerator     (B,C,H,W) -> (B,C',H,W)  the CycleGAN ResNet generator, optionally fed a
                                                  one-hot action at one residual block (F_S), or
-                                                 added to its input (`skip`)
+                                                 added to its input (`skip`), optionally fed
+                                                 each pixel's row and column (`coords`)
     FramewiseGenerator  (B,C,H,W) -> (B,C,H,W)   one single-frame ResNet applied to each frame alike
     PatchDiscriminator  (B,C,H,W) -> (B,1,h,w)   PatchGAN logits, one per image patch
 
@@ -58,13 +59,16 @@ class ResnetGenerator(nn.Module):
     identity, and what the target does not change (a ball, a paddle) stays exact unless learned away.
     In use (eval mode) a skip generator's change smaller than `dead_zone` is snapped to zero, as F_S's
     is: the faint haze that a learnt change leaves over the whole frame. Learning sees the raw change,
-    so that the zero start still gets a gradient.
+    so that the zero start still gets a gradient. With `coords` the first layer also receives two
+    constant planes, each pixel's row and column scaled to [-1, 1] (CoordConv, Liu et al. 2018): the
+    convolutions alone map a patch alike wherever it is on the screen, and a change can then depend
+    on where it is (a mark drawn at one place, a ball that passes there).
     """
 
     def __init__(self, in_channels: int = 4, out_channels: int = 4, filters: int = 16,
                  blocks: int = 3, norm: str = "instance", n_actions: int = 0, action_block: int = -1,
                  squash: bool = True, downsampling: int = 2, out_fp32: bool = False, skip: bool = False,
-                 dead_zone: float = 0.0):
+                 dead_zone: float = 0.0, coords: bool = False):
         super().__init__()
         if skip and in_channels != out_channels:
             raise ValueError(f"skip: a generator of {in_channels} channels in gives {out_channels} out")
@@ -73,15 +77,18 @@ class ResnetGenerator(nn.Module):
         self.arch = {"in_channels": in_channels, "out_channels": out_channels, "filters": filters,
                      "blocks": blocks, "norm": norm, "n_actions": n_actions, "action_block": action_block,
                      "squash": squash, "downsampling": downsampling, "out_fp32": out_fp32,
-                     **({"skip": True} if skip else {}), **({"dead_zone": dead_zone} if dead_zone else {})}
+                     **({"skip": True} if skip else {}), **({"dead_zone": dead_zone} if dead_zone else {}),
+                     **({"coords": True} if coords else {})}
         self.squash = squash
         self.skip = skip
         self.dead_zone = dead_zone
         self.out_fp32 = out_fp32
+        self.coords = coords
         f = filters
         self.n_actions = n_actions
         self.action_block = action_block % blocks if n_actions else -1
-        down: list[nn.Module] = [nn.ReflectionPad2d(3), nn.Conv2d(in_channels, f, 7), _norm(norm, f),
+        down: list[nn.Module] = [nn.ReflectionPad2d(3), nn.Conv2d(in_channels + 2 * coords, f, 7),
+                                 _norm(norm, f),
                                  nn.ReLU(True)]
         for i in range(downsampling):
             c = f * 2 ** i
@@ -98,7 +105,7 @@ class ResnetGenerator(nn.Module):
         self.up = nn.Sequential(*up, nn.ReflectionPad2d(3), nn.Conv2d(f, out_channels, 7))
 
     def forward(self, x: torch.Tensor, action: torch.Tensor | None = None) -> torch.Tensor:
-        h = self.down(x)
+        h = self.down(torch.cat([x, coord_planes(x)], 1) if self.coords else x)
         planes = None
         if self.n_actions:
             if action is None:
@@ -129,6 +136,14 @@ class ResnetGenerator(nn.Module):
         return torch.sigmoid(out)
 
 
+def coord_planes(x: torch.Tensor) -> torch.Tensor:
+    """(B,2,H,W) of x's dtype and device: each pixel's row, then its column, scaled to [-1, 1]."""
+    b, _, h, w = x.shape
+    rows = torch.linspace(-1.0, 1.0, h, device=x.device, dtype=x.dtype)[:, None].expand(h, w)
+    cols = torch.linspace(-1.0, 1.0, w, device=x.device, dtype=x.dtype)[None, :].expand(h, w)
+    return torch.stack([rows, cols])[None].expand(b, -1, -1, -1)
+
+
 class FramewiseGenerator(nn.Module):
     """One single-frame ResNet generator applied to every frame of a stack alike.
 
@@ -139,10 +154,10 @@ class FramewiseGenerator(nn.Module):
     """
 
     def __init__(self, filters: int = 16, blocks: int = 3, norm: str = "instance", downsampling: int = 2,
-                 out_fp32: bool = True, skip: bool = False, dead_zone: float = 0.0):
+                 out_fp32: bool = True, skip: bool = False, dead_zone: float = 0.0, coords: bool = False):
         super().__init__()
         self.frame = ResnetGenerator(1, 1, filters, blocks, norm, downsampling=downsampling,
-                                     out_fp32=out_fp32, skip=skip, dead_zone=dead_zone)
+                                     out_fp32=out_fp32, skip=skip, dead_zone=dead_zone, coords=coords)
 
     def frame_map(self) -> Callable[[torch.Tensor], torch.Tensor]:
         return self.frame
@@ -250,12 +265,15 @@ STRUCTURED = ("rotation", "affine", "intensity", "affine+intensity")  # no ResNe
 
 
 def build_generator(kind: str, filters: int, blocks: int, downsampling: int = 2,
-                    framewise: bool = False, dead_zone: float = 0.0) -> nn.Module:
+                    framewise: bool = False, dead_zone: float = 0.0, coords: bool = False) -> nn.Module:
     """A frame generator of `kind`; nothing in it is set from the target transform. A ResNet's
-    last layer runs in fp32 (see above). `dead_zone` applies to resnet_skip alone."""
+    last layer runs in fp32 (see above). `dead_zone` applies to resnet_skip alone, `coords` to resnet
+    and resnet_skip."""
     g: nn.Module
     if dead_zone and kind != "resnet_skip":
         raise ValueError(f"dead_zone: {dead_zone} applies to resnet_skip, not {kind!r}")
+    if coords and kind not in ("resnet", "resnet_skip"):
+        raise ValueError(f"coords: applies to resnet and resnet_skip, not {kind!r}")
     if kind == "rotation":
         g = RotationGenerator()
     elif kind == "affine":
@@ -267,10 +285,10 @@ def build_generator(kind: str, filters: int, blocks: int, downsampling: int = 2,
     elif kind in ("resnet", "resnet_skip"):
         skip = kind == "resnet_skip"
         g = (FramewiseGenerator(filters, blocks, downsampling=downsampling, out_fp32=True, skip=skip,
-                                dead_zone=dead_zone)
+                                dead_zone=dead_zone, coords=coords)
              if framewise else
              ResnetGenerator(4, 4, filters, blocks, downsampling=downsampling, out_fp32=True, skip=skip,
-                             dead_zone=dead_zone))
+                             dead_zone=dead_zone, coords=coords))
         init_weights(g)
         zero_last_layer(g)
     elif kind in ("resnet_rotation", "resnet+affine"):
@@ -284,6 +302,8 @@ def build_generator(kind: str, filters: int, blocks: int, downsampling: int = 2,
         g.arch.update(downsampling=downsampling, framewise=framewise)
     if dead_zone:
         g.arch["dead_zone"] = dead_zone
+    if coords:
+        g.arch["coords"] = True
     return g
 
 
