@@ -223,17 +223,11 @@ PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-id": {**PRESETS[f"{name}-random
 PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-ccw40": {**PRESETS[f"{name}-random-ms-no-lm-skip-dz"],
                                                           "correspondence.cycle_change_weight": 40.0}
                 for name in BREAKOUT_VARIANTS})
-# The -skip-dz-id runs with the moving pixels weighted by 151 (cycle_change_weight 150) in L_cyc and
-# L_id: (1 + 150) x 0.0064 of a state's elements, about as much as all the others. At 11 they held 0.07
-# of either term, and the moving square's G_T changed the ball and paddle of a source state as much as
-# of a target state.
-PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-id-ccw150": {
-    **PRESETS[f"{name}-random-ms-no-lm-skip-dz-id"], "correspondence.cycle_change_weight": 150.0}
-    for name in BREAKOUT_VARIANTS})
 # The -skip-dz runs with the coordinate planes (correspondence.coords): with no stride-2 layer the
 # frame-wise G_T sees about 25 pixels around each one and maps a patch alike wherever it is, so it
 # cannot tell the moving square, drawn at three places on one band of rows, from a ball of its size
-# elsewhere; its kept G_T dimmed the ball (docs/targets.md).
+# elsewhere; its kept G_T dimmed the ball. On the moving square it scored a little higher than
+# without them, on green lines near random play (docs/targets.md).
 PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-xy": {**PRESETS[f"{name}-random-ms-no-lm-skip-dz"],
                                                        "correspondence.coords": True}
                 for name in BREAKOUT_VARIANTS})
