@@ -224,10 +224,10 @@ PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-ccw40": {**PRESETS[f"{name}-ran
                                                           "correspondence.cycle_change_weight": 40.0}
                 for name in BREAKOUT_VARIANTS})
 # The -skip-dz runs with the coordinate planes (correspondence.coords): with no stride-2 layer the
-# frame-wise G_T sees about 25 pixels around each one and maps a patch alike wherever it is, so it
-# cannot tell the moving square, drawn at three places on one band of rows, from a ball of its size
-# elsewhere; its kept G_T dimmed the ball. On the moving square it scored a little higher than
-# without them, on green lines near random play (docs/targets.md).
+# frame-wise G_T sees a 25x25-pixel window around each pixel and maps a patch alike wherever it is,
+# so it cannot tell the moving square, drawn at three places on one band of rows, from a ball of its
+# size elsewhere; the -skip-dz run's kept G_T dimmed the ball. With them the moving square scored a
+# little higher, green lines near random play (docs/targets.md).
 PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-xy": {**PRESETS[f"{name}-random-ms-no-lm-skip-dz"],
                                                        "correspondence.coords": True}
                 for name in BREAKOUT_VARIANTS})
