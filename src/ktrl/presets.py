@@ -231,6 +231,13 @@ PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-ccw40": {**PRESETS[f"{name}-ran
 PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-xy": {**PRESETS[f"{name}-random-ms-no-lm-skip-dz"],
                                                        "correspondence.coords": True}
                 for name in BREAKOUT_VARIANTS})
+# The moving square's -skip-dz-xy run with L_id weighted 1 and the moving pixels of L_cyc and L_id
+# weighted by 151 (cycle_change_weight 150): its kept G_T still dimmed the ball, and changed a
+# source state's ball and paddle as much as a target state's; L_id charges that change on a source
+# state, and at weight 151 the moving pixels, 0.0064 of a state, hold about half of its weight.
+PRESETS["breakout-moving-square-random-ms-no-lm-skip-dz-xy-id-ccw150"] = {
+    **PRESETS["breakout-moving-square-random-ms-no-lm-skip-dz-xy"],
+    "correspondence.identity_weight": 1.0, "correspondence.cycle_change_weight": 150.0}
 # The fine-tuning arms on green lines (transfer through the G_T of its -random-ms-no-lm run, naive,
 # scratch), 600,000 agent steps each.
 PRESETS["breakout-green-lines-finetune"] = {**PRESETS["breakout-green-lines-random-ms-no-lm"],
