@@ -265,6 +265,7 @@ stages:
       - src/ktrl/start_search.py
       - src/ktrl/training.py
       - src/ktrl/unit_range.py
+      - src/ktrl/weight_average.py
       - models/q_source.pt
       - models/env_model.pt
       - data/memories/source.zarr
@@ -321,6 +322,7 @@ stages:
       - src/ktrl/runtime.py
       - src/ktrl/seeds.py
       - src/ktrl/unit_range.py
+      - src/ktrl/weight_average.py
       - models/q_source.pt
       - models/g_target.pt
       - targets/example.py

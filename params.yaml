@@ -102,6 +102,7 @@ correspondence:
   framewise: false      # true: one single-frame ResNet maps each frame of the stack alike
   dead_zone: 0.0        # resnet_skip: in use, changes of a frame smaller than this are zero
   coords: false         # resnet, resnet_skip: also feed each pixel's row and column (CoordConv)
+  weight_average: 0.0   # > 0: G_T plays and is kept as an average of its weights (EMA, this decay)
   disc_filters: 32
   disc_layers: 3
   hidden: 64            # vector-state tasks only, as disc_hidden

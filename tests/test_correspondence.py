@@ -315,6 +315,43 @@ def test_eval_starts_plays_the_same_game_from_each_start_at_every_evaluation(tmp
         VECTORS.start_seeds(parse(Params, tiny_params(), "p: ").env, 0)
 
 
+def test_the_selection_games_play_and_the_stage_keeps_the_average_of_g_t(tmp_path, monkeypatch):
+    """With correspondence.weight_average, each evaluation plays G_T's weights averaged over the
+    updates so far (the first update's weights, then decay * average + (1 - decay) * weights), not
+    the learnt ones, and the G_T kept is the one of its best evaluation."""
+    import ktrl.correspondence as corr
+
+    after, played = [], []
+    real_update, real_eval = corr.update, corr.evaluate_transfer
+
+    def update_spy(models, *args, **kw):
+        out = real_update(models, *args, **kw)
+        after.append({k: v.clone() for k, v in models.g_t.state_dict().items()})
+        return out
+
+    def eval_spy(q_net, g_t, *args, **kw):
+        played.append({k: v.clone() for k, v in g_t.state_dict().items()})
+        return real_eval(q_net, g_t, *args, **kw)
+
+    monkeypatch.setattr(corr, "update", update_spy)
+    monkeypatch.setattr(corr, "evaluate_transfer", eval_spy)
+    decay = 0.5
+    out = _affine_run(tmp_path, steps=4, eval_every=2, weight_average=decay)
+    expected, average = [], None
+    for i, weights in enumerate(after):
+        average = ({k: v.clone() for k, v in weights.items()} if average is None else
+                   {k: decay * average[k] + (1 - decay) * v for k, v in weights.items()})
+        if i % 2 == 1:
+            expected.append(average)
+    assert len(played) == 2 and not torch.equal(played[1]["theta"], after[3]["theta"])
+    for got, want in zip(played, expected, strict=True):
+        for k in want:
+            torch.testing.assert_close(got[k], want[k], rtol=0, atol=1e-6)
+    kept = played[out.metrics["best_step"] // 2 - 1]
+    for k, v in out.best_g_t.state_dict().items():
+        torch.testing.assert_close(v, kept[k], rtol=0, atol=1e-6)
+
+
 def test_coords_give_both_generators_the_coordinate_planes_and_are_refused_off_the_resnets(tmp_path):
     params = parse(Params, tiny_params(), "params.yaml: ")
     cfg = dataclasses.replace(params.correspondence, generator="resnet_skip", framewise=True, coords=True,

@@ -199,6 +199,9 @@ class CorrespondenceConfig:
                              "zero; learning sees the raw change (0: off)", ge=0.0, lt=1.0)
     coords: bool = field("resnet, resnet_skip: the first layer also sees each pixel's row and column in "
                          "[-1, 1] (CoordConv), so that a change can depend on where it is on the screen")
+    weight_average: float = field("decay of an exponential moving average of G_T's weights, taken after "
+                                  "every update from the first: the averaged G_T plays the selection "
+                                  "games and is the one kept (0: G_T as learnt)", ge=0.0, lt=1.0)
     cycle_change_weight: float = field("extra weight of L_cyc at the pixels that move within a frame "
                                        "stack (0: the paper's unweighted L_cyc)", ge=0.0)
     feature_weight: float = field("weight of L_F, L1 between Q_S's convolution features of a source "

@@ -40,6 +40,7 @@ from ktrl.runtime import Rngs
 from ktrl.seeds import SELECTION
 from ktrl.start_search import search_start
 from ktrl.training import PeriodicSave, restore_learner
+from ktrl.weight_average import average_start, average_step, with_weights
 
 
 def transfer_policy(q_net: nn.Module, g_t: nn.Module, device: torch.device, fmt: StateFormat):
@@ -106,6 +107,7 @@ class LearnerState:
     best: float = -math.inf  # the best evaluation so far
     best_step: int = 0
     best_g_t: dict[str, torch.Tensor] | None = None  # G_T's weights at best_step
+    average_g_t: dict[str, torch.Tensor] | None = None  # with cfg.weight_average: G_T's average weights
     eval_curve: list[dict[str, Any]] = field(default_factory=list)
     loss_curve: list[dict[str, Any]] = field(default_factory=list)
     strips: list[tuple[int, np.ndarray]] = field(default_factory=list)
@@ -173,10 +175,16 @@ class Learner:
         if self.cfg.eval_at_start:
             self.evaluate(0)
 
+    def played_g_t(self) -> nn.Module:
+        """The G_T that plays and is kept: the learnt one, or with cfg.weight_average the average of
+        its weights."""
+        g_t, average = self.models.g_t, self.state.average_g_t
+        return g_t if self.cfg.weight_average <= 0 or average is None else with_weights(g_t, average)
+
     def evaluate(self, step: int) -> None:
         """Q_S(G_T(s)) plays cfg.eval_games selection games (with cfg.eval_starts, the same game from
         each start at every evaluation); the best G_T so far is kept."""
-        cfg, state, g_t = self.cfg, self.state, self.models.g_t
+        cfg, state, g_t = self.cfg, self.state, self.played_g_t()
         rot = self.task.fmt.angle_layer(g_t)
         scores = evaluate_transfer(self.q_net, g_t, self.task, cfg.eval_games, cfg.eval_envs,
                                    SELECTION.seed(self.seed, step, cfg.eval_games), self.device, self.starts,
@@ -201,6 +209,11 @@ class Learner:
         batch = sample_batch(self.mem_s, self.mem_t, cfg.batch_size, self.rng, self.device)
         out = update(self.models, self.opts, self.pools, batch, self.q, self.env_model, self.loss, cfg,
                      self.noise)
+        if cfg.weight_average > 0:
+            if self.state.average_g_t is None:
+                self.state.average_g_t = average_start(self.models.g_t)
+            else:
+                average_step(self.state.average_g_t, self.models.g_t, cfg.weight_average)
         self.state.step += 1
         return out
 

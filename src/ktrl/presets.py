@@ -238,6 +238,13 @@ PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-xy": {**PRESETS[f"{name}-random
 PRESETS["breakout-moving-square-random-ms-no-lm-skip-dz-xy-id-ccw150"] = {
     **PRESETS["breakout-moving-square-random-ms-no-lm-skip-dz-xy"],
     "correspondence.identity_weight": 1.0, "correspondence.cycle_change_weight": 150.0}
+# The -skip-dz runs with G_T averaged over its recent updates (correspondence.weight_average 0.99,
+# about the last 100 updates, half the 200 between evaluations): the green-lines run's selection
+# scores swung by 5 or more from one evaluation to the next and its kept G_T scored 27.7 on the test
+# games against 32.2 on the selection games; the average of a GAN generator's weights swings less.
+PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-avg": {**PRESETS[f"{name}-random-ms-no-lm-skip-dz"],
+                                                        "correspondence.weight_average": 0.99}
+                for name in BREAKOUT_VARIANTS})
 # The fine-tuning arms on green lines (transfer through the G_T of its -random-ms-no-lm run, naive,
 # scratch), 600,000 agent steps each.
 PRESETS["breakout-green-lines-finetune"] = {**PRESETS["breakout-green-lines-random-ms-no-lm"],
