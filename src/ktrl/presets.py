@@ -234,7 +234,8 @@ PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-xy": {**PRESETS[f"{name}-random
 # The moving square's -skip-dz-xy run with L_id weighted 1 and the moving pixels of L_cyc and L_id
 # weighted by 151 (cycle_change_weight 150): its kept G_T still dimmed the ball, and changed a
 # source state's ball and paddle as much as a target state's; L_id charges that change on a source
-# state, and at weight 151 the moving pixels, 0.0064 of a state, hold about half of its weight.
+# state, and at weight 151 the moving pixels, 0.0064 of a state, hold about half of its weight. It
+# kept the ball and scored the moving square's highest, short of 0.8 of Q_S on Breakout (docs/targets.md).
 PRESETS["breakout-moving-square-random-ms-no-lm-skip-dz-xy-id-ccw150"] = {
     **PRESETS["breakout-moving-square-random-ms-no-lm-skip-dz-xy"],
     "correspondence.identity_weight": 1.0, "correspondence.cycle_change_weight": 150.0}
