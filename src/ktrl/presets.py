@@ -242,7 +242,9 @@ PRESETS["breakout-moving-square-random-ms-no-lm-skip-dz-xy-id-ccw150"] = {
 # The -skip-dz runs with G_T averaged over its recent updates (correspondence.weight_average 0.99,
 # about the last 100 updates, half the 200 between evaluations): the green-lines run's selection
 # scores swung by 5 or more from one evaluation to the next and its kept G_T scored 27.7 on the test
-# games against 32.2 on the selection games; the average of a GAN generator's weights swings less.
+# games against 32.2 on the selection games; the average of a GAN generator's weights swings less. On
+# green lines its selection games rose at every evaluation and reached the stop score, and its test
+# games stayed level with -skip-dz's (docs/targets.md).
 PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-avg": {**PRESETS[f"{name}-random-ms-no-lm-skip-dz"],
                                                         "correspondence.weight_average": 0.99}
                 for name in BREAKOUT_VARIANTS})
