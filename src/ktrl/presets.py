@@ -255,11 +255,6 @@ PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-avg": {**PRESETS[f"{name}-rando
 PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-id-ccw150": {**PRESETS[f"{name}-random-ms-no-lm-skip-dz-id"],
                                                               "correspondence.cycle_change_weight": 150.0}
                 for name in BREAKOUT_VARIANTS})
-# The moving square's -skip-dz-xy-id-ccw150 run with G_T averaged over its recent updates (weight_average
-# 0.99): its selection score fell from 20.3 at update 1,000 to 8.3 at 1,200, with the rate near zero.
-PRESETS["breakout-moving-square-random-ms-no-lm-skip-dz-xy-id-ccw150-avg"] = {
-    **PRESETS["breakout-moving-square-random-ms-no-lm-skip-dz-xy-id-ccw150"],
-    "correspondence.weight_average": 0.99}
 # The fine-tuning arms on green lines (transfer through the G_T of its -random-ms-no-lm run, naive,
 # scratch), 600,000 agent steps each.
 PRESETS["breakout-green-lines-finetune"] = {**PRESETS["breakout-green-lines-random-ms-no-lm"],
