@@ -321,6 +321,7 @@ stages:
       - src/ktrl/progress.py
       - src/ktrl/runtime.py
       - src/ktrl/seeds.py
+      - src/ktrl/still_gate.py
       - src/ktrl/unit_range.py
       - src/ktrl/weight_average.py
       - models/q_source.pt

@@ -141,6 +141,7 @@ evaluate:
   games: 30
   epsilon: 0.01         # as the source agent's evaluation
   num_envs: 10
+  still_gate: false     # true: G_T's change only where the frame stack is still (ktrl.still_gate)
 
 finetune:
   total_steps: 1200000  # per arm: transfer, naive, scratch

@@ -7,12 +7,13 @@ from ktrl.checkpoint import Checkpointer
 from ktrl.cli import run_stage, stage_parser
 from ktrl.config import section_dict
 from ktrl.evaluation import evaluate_policies, summarize
-from ktrl.formats.registry import check_model_fits, load_generator, load_qnetwork
+from ktrl.formats.registry import check_model_fits, load_generator, load_qnetwork, state_format
 from ktrl.io import write_json
 from ktrl.params import load_params
 from ktrl.resources import MB, require_free_disk
 from ktrl.runtime import resolve_device, seed_everything
 from ktrl.seeds import TEST
+from ktrl.still_gate import still_gated
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -27,6 +28,8 @@ def main(argv: list[str] | None = None) -> None:
     seed_everything(params.seed)
     q_net = check_model_fits(args.q_source, *load_qnetwork(args.q_source, device), params.env)
     g_t = load_generator(args.g_target, device)
+    if params.evaluate.still_gate:
+        g_t = still_gated(g_t, state_format(params.env))
     key = {"seed": params.seed, "env": section_dict(params.env), "target": section_dict(params.target),
            "evaluate": section_dict(params.evaluate)}
     ckpt = Checkpointer("evaluate", key, [args.q_source, args.g_target])

@@ -253,6 +253,9 @@ class EvaluateConfig:
     games: int = field("games per policy (30 or more for a usable confidence interval)", ge=1)
     epsilon: float = field("exploration epsilon of every greedy policy evaluated", ge=0.0, le=0.05)
     num_envs: int = field("environments that play the games in parallel", ge=1)
+    still_gate: bool = field("frames: Q_S plays through G_T's change only at the pixels that are the "
+                             "same in every frame of the stack, and sees the target's own pixels "
+                             "where anything moves (ktrl.still_gate; false: G_T as learnt)")
 
 
 @dataclasses.dataclass(frozen=True)

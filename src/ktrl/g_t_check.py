@@ -3,7 +3,7 @@ and the target task played side by side from the same seeds with the same action
 target state t is T(s) of a known source state s.
 
     python -m ktrl.g_t_check --preset NAME --q-source Q --g-target G [--steps 300] [--out X.json]
-                             [--dead-zone Z]
+                             [--dead-zone Z] [--still-gate]
 
 Q_S acts epsilon-greedily (evaluate.epsilon) on s, in `evaluate.num_envs` games from the
 illustration seeds. It prints, over every step:
@@ -14,7 +14,8 @@ illustration seeds. It prints, over every step:
   elements of s that changed since the last step (a ball, a paddle) and over the rest.
 `--dead-zone Z` checks a resnet_skip G_T with the dead zone Z (correspondence.dead_zone) in place
 of its own: how much of its error is a faint change over the whole frame. The dead zone in use,
-given or the file's own, is printed and recorded.
+given or the file's own, is printed and recorded. `--still-gate` checks G_T behind the gate of
+`evaluate.still_gate` (ktrl.still_gate): its change kept only where the frame stack is still.
 A target task that is not the source seen through a map (another `target.env`) gets a one-line
 error at the first step whose rewards differ.
 """
@@ -38,6 +39,7 @@ from ktrl.play import epsilon_greedy, greedy_policy
 from ktrl.presets import PRESETS, preset_params
 from ktrl.runtime import resolve_device
 from ktrl.seeds import ILLUSTRATION
+from ktrl.still_gate import still_gated
 from ktrl.unit_range import to_unit
 
 PARTS = ("every element", "changed by the transform", "moving in s", "the rest")
@@ -94,7 +96,8 @@ def report(r: dict[str, Any]) -> str:
     """The check as printed: one line of actions, then the errors per part."""
     lines = [f"{r['game']} through {r['transform']}: {r['states']} paired states from seed {r['seed']}, "
              f"Q_S epsilon {r['epsilon']} on s"
-             + (f", G_T's dead zone {r['dead_zone']:g}" if "dead_zone" in r else ""),
+             + (f", G_T's dead zone {r['dead_zone']:g}" if "dead_zone" in r else "")
+             + (", behind the still gate" if r.get("still_gate") else ""),
              f"argmax Q_S the same as on s: through G_T {r['same_action_through_g_t']:.3f}, "
              f"without G_T {r['same_action_without_g_t']:.3f}",
              "mean |G_T(t) - s| in [0, 1]:"]
@@ -113,6 +116,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--steps", type=int, default=300, help="steps of each of evaluate.num_envs games")
     parser.add_argument("--out", type=Path, help="a JSON file of the figures")
     parser.add_argument("--dead-zone", type=float, help="a resnet_skip G_T's dead zone in place of its own")
+    parser.add_argument("--still-gate", action="store_true",
+                        help="G_T's change only where the frame stack is still (evaluate.still_gate)")
     args = parser.parse_args(argv)
     if args.steps < 1:
         raise KtError(f"--steps: {args.steps}; give at least 1")
@@ -124,10 +129,14 @@ def main(argv: list[str] | None = None) -> None:
     g_t = load_generator(args.g_target, device)
     if args.dead_zone is not None:
         g_t = with_dead_zone(g_t, g_t.arch["kind"], state_format(params.env), args.dead_zone)
-    r = check(params, q_net, g_t, device, args.steps)
     zone = args.dead_zone if args.dead_zone is not None else g_t.arch.get("dead_zone")
+    if args.still_gate:
+        g_t = still_gated(g_t, state_format(params.env), "--still-gate")
+    r = check(params, q_net, g_t, device, args.steps)
     if zone is not None:
         r["dead_zone"] = zone
+    if args.still_gate:
+        r["still_gate"] = True
     print(report(r))
     if args.out:
         write_json(args.out, r)
