@@ -555,6 +555,7 @@ stages:
       - src/ktrl/report_tables.py
       - src/ktrl/runtime.py
       - src/ktrl/seeds.py
+      - src/ktrl/still_gate.py
       - src/ktrl/tables.py
       - src/ktrl/unit_range.py
       - models/q_source.pt

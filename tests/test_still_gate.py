@@ -9,7 +9,7 @@ import yaml
 from conftest import tiny_params
 from torch import nn
 
-from ktrl import g_t_check
+from ktrl import g_t_check, movie
 from ktrl.config import ConfigError, Params, parse
 from ktrl.formats.frames.format import FRAMES
 from ktrl.formats.frames.generators import build_generator
@@ -91,3 +91,10 @@ def test_behind_the_gate_a_g_t_that_dims_everything_errs_less_on_pongs_moving_pi
     assert 0.0 < gated["mean_abs_error"]["the rest"] < plain["mean_abs_error"]["the rest"]
     assert gated["still_gate"] is True
     assert "behind the still gate" in capsys.readouterr().out
+    data["evaluate"]["still_gate"] = True  # as a -still preset sets it: checked as evaluate plays it
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+    g_t_check.main([*common, "--out", str(tmp_path / "own.json")])
+    assert json.loads((tmp_path / "own.json").read_text()) == gated
+    gif = movie.write_movie(parse(Params, data, "params.yaml: "), tmp_path / "q.pt", tmp_path / "g.pt",
+                            tmp_path / "m.gif", steps=4, still_gate=True)
+    assert gif.stat().st_size > 0

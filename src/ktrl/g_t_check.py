@@ -15,7 +15,8 @@ illustration seeds. It prints, over every step:
 `--dead-zone Z` checks a resnet_skip G_T with the dead zone Z (correspondence.dead_zone) in place
 of its own: how much of its error is a faint change over the whole frame. The dead zone in use,
 given or the file's own, is printed and recorded. `--still-gate` checks G_T behind the gate of
-`evaluate.still_gate` (ktrl.still_gate): its change kept only where the frame stack is still.
+`evaluate.still_gate` (ktrl.still_gate): its change kept only where the frame stack is still; a
+preset or params that set `evaluate.still_gate` check it so, as `evaluate` plays it.
 A target task that is not the source seen through a map (another `target.env`) gets a one-line
 error at the first step whose rewards differ.
 """
@@ -130,12 +131,14 @@ def main(argv: list[str] | None = None) -> None:
     if args.dead_zone is not None:
         g_t = with_dead_zone(g_t, g_t.arch["kind"], state_format(params.env), args.dead_zone)
     zone = args.dead_zone if args.dead_zone is not None else g_t.arch.get("dead_zone")
-    if args.still_gate:
-        g_t = still_gated(g_t, state_format(params.env), "--still-gate")
+    gate = args.still_gate or params.evaluate.still_gate
+    if gate:
+        g_t = still_gated(g_t, state_format(params.env), "--still-gate" if args.still_gate else
+                          "evaluate.still_gate")
     r = check(params, q_net, g_t, device, args.steps)
     if zone is not None:
         r["dead_zone"] = zone
-    if args.still_gate:
+    if gate:
         r["still_gate"] = True
     print(report(r))
     if args.out:

@@ -5,7 +5,8 @@ policy argmax_a Q_S(G_T(s), a) on the target task, with the score so far.
                                          models/q_source.pt and models/g_target.pt
     python -m ktrl.movie --preset NAME --q-source Q --g-target G --out X.gif
                                          the same for a named experiment's models, its target
-                                         task from params.yaml with preset NAME applied
+                                         task from params.yaml with preset NAME applied, G_T
+                                         behind the still gate where it sets evaluate.still_gate
 
 The report writes the same file; this command is for a G_T of one's own (--g-target).
 """
@@ -28,6 +29,7 @@ from ktrl.io import atomic_path
 from ktrl.params import load_params
 from ktrl.presets import PRESETS, preset_params
 from ktrl.seeds import ILLUSTRATION
+from ktrl.still_gate import still_gated
 
 MOVIE = Path("metrics/figures/report/transfer.gif")
 
@@ -80,13 +82,17 @@ def save_gif(path: str | Path, pictures: list[np.ndarray], captions: list[str], 
 
 
 def write_movie(params: Params, q_source: str | Path, g_target: str | Path, path: str | Path = MOVIE,
-                steps: int = 600, device: str = "cpu") -> Path:
-    """The GIF of Q_S∘G_T playing params' target task."""
+                steps: int = 600, device: str = "cpu", still_gate: bool = False) -> Path:
+    """The GIF of Q_S∘G_T playing params' target task; with `still_gate`, G_T behind the gate of
+    ktrl.still_gate."""
     dev = torch.device(device)
     q_net, _ = load_qnetwork(q_source, dev)
     g_t = load_generator(g_target, dev)
+    if still_gate:
+        g_t = still_gated(g_t, state_format(params.env))
     pictures, scores = record_transfer(params, q_net, g_t, dev, steps, ILLUSTRATION.seed(params.seed))
-    title = f"{params.target.transform} {params.env.game}: target s | G_T(s)"
+    gate = ", behind the still gate" if still_gate else ""
+    title = f"{params.target.transform} {params.env.game}: target s | G_T(s){gate}"
     return save_gif(path, pictures, scores, title)
 
 
@@ -100,7 +106,8 @@ def main(argv: list[str] | None = None) -> None:
         parser.add_argument("--steps", type=int, default=600, help="agent steps at most (one game)")
         args = parser.parse_args(args_)
         params = preset_params(args.preset, args.params) if args.preset else load_params(args.params)
-        print(write_movie(params, args.q_source, args.g_target, args.out, args.steps))
+        print(write_movie(params, args.q_source, args.g_target, args.out, args.steps,
+                          still_gate=params.evaluate.still_gate))
 
     run_stage(run, argv, log_dir=None)
 
