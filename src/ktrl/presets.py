@@ -18,7 +18,8 @@ a schedule of its own, and `breakout-constant-rectangle`, `breakout-moving-squar
 from random play; `-random-ms-no-lm`: that, without L_M; `-random-ms-no-lm-skip`: that, with
 G_T and G_S the input plus a learnt change; `-skip-dz`: that, with G_T's small changes zero in
 use; `-skip-dz-stack`: that, with G_T and G_S seeing the frame stack, not one frame;
-`-skip-dz-eval100`: `-skip-dz` with its selection games every 100 updates), and
+`-skip-dz-eval100`: `-skip-dz` with its selection games every 100 updates; `NAME-still`: run NAME's
+kept G_T played behind the still gate, `evaluate.still_gate`), and
 `breakout-green-lines-finetune` the fine-tuning arms on green lines through the G_T of
 `breakout-green-lines-random-ms-no-lm` (docs/targets.md).
 """
@@ -261,11 +262,13 @@ PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-id-ccw150": {**PRESETS[f"{name}
 # moving square's kept G_T lay on the moving ball, which the transform leaves alone. On the paired
 # states of the illustration seeds (python -m ktrl.g_t_check --still-gate) Q_S's action through G_T
 # matched its action on the source 0.977 of the time behind the gate against 0.676 without it
-# (moving square), 0.885 against 0.690 (green lines, -skip-dz). Only evaluate runs again.
+# (moving square), 0.885 against 0.690 (green lines, -skip-dz). Only evaluate runs again (its run-cache
+# holds the runs' other stages). Over the 30 test games Q_S through the gated G_T played 41.6 on the
+# moving square (21.7 without the gate) and 33.6 and 33.1 on green lines (27.7 and 26.7), against
+# Q_S's 36.8 on Breakout (docs/targets.md).
 STILL_GATED = ("breakout-moving-square-random-ms-no-lm-skip-dz-xy-id-ccw150",
                "breakout-green-lines-random-ms-no-lm-skip-dz",
-               "breakout-green-lines-random-ms-no-lm-skip-dz-avg",
-               "breakout-constant-rectangle-random-ms-no-lm-skip")
+               "breakout-green-lines-random-ms-no-lm-skip-dz-avg")
 PRESETS.update({f"{name}-still": {**PRESETS[name], "evaluate.still_gate": True} for name in STILL_GATED})
 # The fine-tuning arms on green lines (transfer through the G_T of its -random-ms-no-lm run, naive,
 # scratch), 600,000 agent steps each.

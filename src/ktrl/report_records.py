@@ -172,11 +172,12 @@ def breakout_rows(runs: dict[str, dict]) -> list[list[str]]:
                 "transfer_mean_reward"]:
             best[variant] = r
     for r in sorted(best.values(), key=lambda r: r["name"]):
-        e = r["evaluate"]
+        e, gated = r["evaluate"], r["full_params"].get("evaluate.still_gate", False)
+        anchor = "behind-the-still-gate" if gated else "through-a-learned-g_t"
         rows.append([f"Breakout's `{r['full_params']['target.transform']}` variant, `{r['name']}`: Q_S "
-                     "through G_T; without G_T; on Breakout", f"**{transfer_score(e)}**; "
-                     f"{arm_score(e, 'no_correspondence')}; {arm_score(e, 'source')}",
-                     "[targets](docs/targets.md#through-a-learned-g_t)"])
+                     f"through G_T{' behind the still gate' if gated else ''}; without G_T; on Breakout",
+                     f"**{transfer_score(e)}**; {arm_score(e, 'no_correspondence')}; "
+                     f"{arm_score(e, 'source')}", f"[targets](docs/targets.md#{anchor})"])
     for r in finetuned_variants(list(runs.values())):
         f, last = r["finetune"], (cell(r["finetune"].get(f"final_window_reward_{arm}")) for arm, _, _ in ARMS)
         rows.append([f"Breakout's `{r['full_params']['target.transform']}` variant, `{r['name']}`: the "
