@@ -574,6 +574,7 @@ stages:
       - env
       - target
       - evaluate.epsilon
+      - evaluate.still_gate
       - lambda_cyc
       - lambda_q
       - lambda_m

@@ -22,7 +22,7 @@ def main(argv: list[str] | None = None) -> None:
     paths = render()
     if params.report.movie_steps > 0 and state_format(params.env).pictured:
         paths.append(write_movie(params, args.q_source, args.g_target, MOVIE, params.report.movie_steps,
-                                 str(resolve_device(params.device))))
+                                 str(resolve_device(params.device)), params.evaluate.still_gate))
     print("\n".join(str(p) for p in paths))
 
 

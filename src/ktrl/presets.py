@@ -251,8 +251,8 @@ PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-avg": {**PRESETS[f"{name}-rando
                 for name in BREAKOUT_VARIANTS})
 # The -skip-dz runs with the L_id and moving-pixel weighting of the moving square's
 # -skip-dz-xy-id-ccw150 run, without its coordinate planes (with them green lines fell to random
-# play): every green-lines G_T short of the bar dimmed the ball, and L_id at 151 on the moving pixels
-# charges that change on a source state, where G_S cannot make up for it.
+# play): every green-lines G_T below 0.8 of Q_S on Breakout dimmed the ball, and L_id at 151 on the
+# moving pixels charges that change on a source state, where G_S cannot make up for it.
 PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-id-ccw150": {**PRESETS[f"{name}-random-ms-no-lm-skip-dz-id"],
                                                               "correspondence.cycle_change_weight": 150.0}
                 for name in BREAKOUT_VARIANTS})

@@ -37,7 +37,7 @@ class StillGate(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         y = self.g(x)
-        return torch.where(still_pixels(x), y, x.to(y.dtype))
+        return torch.where(still_pixels(x), y.to(x.dtype), x)
 
 
 def still_gated(g: nn.Module, fmt: StateFormat, where: str = "evaluate.still_gate") -> StillGate:
