@@ -258,8 +258,8 @@ PRESETS.update({f"{name}-random-ms-no-lm-skip-dz-id-ccw150": {**PRESETS[f"{name}
                 for name in BREAKOUT_VARIANTS})
 # Kept G_Ts of earlier runs played behind the still gate (evaluate.still_gate, ktrl.still_gate): G_T's
 # change only at the pixels that are the same in all 4 frames of the stack, the target's own pixels
-# wherever anything moves. Every variant's mark holds still over a stack; most of the error of the
-# moving square's kept G_T lay on the moving ball, which the transform leaves alone. On the paired
+# wherever anything moves. Every variant's mark holds still over a stack; the kept G_Ts erred as much
+# or more on the moving ball and paddle, which the transform leaves alone. On the paired
 # states of the illustration seeds (python -m ktrl.g_t_check --still-gate) Q_S's action through G_T
 # matched its action on the source 0.977 of the time behind the gate against 0.676 without it
 # (moving square), 0.885 against 0.690 (green lines, -skip-dz). Only evaluate runs again (its run-cache

@@ -3,8 +3,9 @@
 The published visual variants of Breakout (`constant_rectangle`, `green_lines`, `moving_square`)
 draw a mark that stays where it is over a frame stack of 4 agent steps; what the game itself moves
 (the ball, the paddle) does not. A learnt G_T that removes the mark can also change those moving
-parts: on paired states (`ktrl.g_t_check`), most of the error of the kept moving-square G_T lay on
-pixels the transform had left alone, ball pixels dimmed towards black. `StillGate(g)` gives g's
+parts: on paired states (`ktrl.g_t_check`), the kept moving-square G_T erred about as much on the
+pixels that move, which the transform leaves alone, as on the square's own, and the green-lines
+G_T ten times as much as on the lines' pixels. `StillGate(g)` gives g's
 output at each pixel whose grey level is the same in every frame of the stack, and the target's
 own pixel elsewhere, so that whatever moves reaches Q_S exactly as the target shows it.
 
