@@ -10,7 +10,7 @@ import torch
 import yaml
 from conftest import tiny_params
 
-from ktrl import g_t_check
+from ktrl import g_t_check, movie
 from ktrl.config import Params, parse
 from ktrl.cyclegan import with_dead_zone
 from ktrl.errors import KtError
@@ -58,7 +58,9 @@ def test_no_steps_is_refused():
         g_t_check.main(["--steps", "0"])
 
 
-def test_a_dead_zone_given_to_the_check_removes_a_skip_g_ts_faint_haze(tmp_path, capsys):
+def _skip_g_t_on_pong(tmp_path, change: float, steps: int) -> tuple[dict, torch.nn.Module, list[str]]:
+    """Identity-target Pong params, a Q_S and a resnet_skip G_T that adds `change` to every pixel,
+    saved under tmp_path: the params, G_T and g_t_check's arguments for them."""
     data = tiny_params()
     data["target"]["transform"] = "identity"
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
@@ -67,10 +69,14 @@ def test_a_dead_zone_given_to_the_check_removes_a_skip_g_ts_faint_haze(tmp_path,
     save_qnetwork(tmp_path / "q.pt", QNetwork(6, params.source.width, params.source.layer_norm), {})
     g = build_generator("resnet_skip", 4, 1, downsampling=0, framewise=True)
     with torch.no_grad():
-        g.frame.up[-1].bias.fill_(0.03)  # a faint change over the whole frame, nothing else
+        g.frame.up[-1].bias.fill_(change)
     save_generator(tmp_path / "g.pt", g, {})
-    common = ["--params", str(tmp_path / "params.yaml"), "--q-source", str(tmp_path / "q.pt"),
-              "--g-target", str(tmp_path / "g.pt"), "--steps", "3"]
+    return data, g, ["--params", str(tmp_path / "params.yaml"), "--q-source", str(tmp_path / "q.pt"),
+                     "--g-target", str(tmp_path / "g.pt"), "--steps", str(steps)]
+
+
+def test_a_dead_zone_given_to_the_check_removes_a_skip_g_ts_faint_haze(tmp_path, capsys):
+    _, g, common = _skip_g_t_on_pong(tmp_path, 0.03, 3)  # a faint change over the whole frame, nothing else
     for extra, out in (([], "plain.json"), (["--dead-zone", "0.06"], "zoned.json")):
         g_t_check.main([*common, *extra, "--out", str(tmp_path / out)])
     plain, zoned = (json.loads((tmp_path / n).read_text()) for n in ("plain.json", "zoned.json"))
@@ -84,6 +90,26 @@ def test_a_dead_zone_given_to_the_check_removes_a_skip_g_ts_faint_haze(tmp_path,
     assert json.loads((tmp_path / "own.json").read_text()) == zoned  # the file's own dead zone, recorded
     with pytest.raises(KtError, match=r"--dead-zone: 1.0; give a value in \[0, 1\)"):
         g_t_check.main([*common, "--dead-zone", "1.0"])
+
+
+def test_behind_the_gate_a_g_t_that_dims_everything_errs_less_on_pongs_moving_pixels(tmp_path, capsys):
+    data, _, common = _skip_g_t_on_pong(tmp_path, -0.2, 4)  # every pixel 0.2 darker
+    for extra, out in (([], "plain.json"), (["--still-gate"], "gated.json")):
+        g_t_check.main([*common, *extra, "--out", str(tmp_path / out)])
+    plain, gated = (json.loads((tmp_path / n).read_text()) for n in ("plain.json", "gated.json"))
+    assert plain["mean_abs_error"]["moving in s"] > 0.0 and "still_gate" not in plain
+    # "moving in s" also holds pixels of the oldest frame that moved before it, still in the stack.
+    assert gated["mean_abs_error"]["moving in s"] < plain["mean_abs_error"]["moving in s"] / 2
+    assert 0.0 < gated["mean_abs_error"]["the rest"] < plain["mean_abs_error"]["the rest"]
+    assert gated["still_gate"] is True
+    assert "behind the still gate" in capsys.readouterr().out
+    data["evaluate"]["still_gate"] = True  # as a -still preset sets it: checked as evaluate plays it
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+    g_t_check.main([*common, "--out", str(tmp_path / "own.json")])
+    assert json.loads((tmp_path / "own.json").read_text()) == gated
+    gif = movie.write_movie(parse(Params, data, "params.yaml: "), tmp_path / "q.pt", tmp_path / "g.pt",
+                            tmp_path / "m.gif", steps=4, still_gate=True)
+    assert gif.stat().st_size > 0
 
 
 def test_a_target_env_that_is_not_the_source_seen_through_a_map_is_refused(tmp_path, monkeypatch):

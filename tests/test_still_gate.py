@@ -1,20 +1,14 @@
 """ktrl.still_gate: G_T's change only where the frame stack is still, on hand-made stacks and on
-paired real Pong states."""
+real Pong stacks (through g_t_check: tests/test_g_t_check.py)."""
 
-import json
 
 import pytest
 import torch
-import yaml
 from conftest import tiny_params
 from torch import nn
 
-from ktrl import g_t_check, movie
 from ktrl.config import ConfigError, Params, parse
 from ktrl.formats.frames.format import FRAMES
-from ktrl.formats.frames.generators import build_generator
-from ktrl.formats.frames.networks import QNetwork
-from ktrl.formats.registry import save_generator, save_qnetwork
 from ktrl.formats.vectors.format import VECTORS
 from ktrl.still_gate import StillGate, still_gated, still_pixels
 
@@ -67,34 +61,3 @@ def test_the_gate_applies_to_frame_stacks_alone():
     with pytest.raises(ConfigError, match="^evaluate.still_gate: true applies to stacks of frames, not to "
                                           "vector states; use false$"):
         still_gated(Blackout(), VECTORS)
-
-
-def test_behind_the_gate_a_g_t_that_dims_everything_errs_less_on_pongs_moving_pixels(tmp_path, capsys):
-    data = tiny_params()
-    data["target"]["transform"] = "identity"
-    (tmp_path / "params.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
-    params = parse(Params, data, "params.yaml: ")
-    torch.manual_seed(0)
-    save_qnetwork(tmp_path / "q.pt", QNetwork(6, params.source.width, params.source.layer_norm), {})
-    g = build_generator("resnet_skip", 4, 1, downsampling=0, framewise=True)
-    with torch.no_grad():
-        g.frame.up[-1].bias.fill_(-0.2)  # every pixel 0.2 darker
-    save_generator(tmp_path / "g.pt", g, {})
-    common = ["--params", str(tmp_path / "params.yaml"), "--q-source", str(tmp_path / "q.pt"),
-              "--g-target", str(tmp_path / "g.pt"), "--steps", "4"]
-    for extra, out in (([], "plain.json"), (["--still-gate"], "gated.json")):
-        g_t_check.main([*common, *extra, "--out", str(tmp_path / out)])
-    plain, gated = (json.loads((tmp_path / n).read_text()) for n in ("plain.json", "gated.json"))
-    assert plain["mean_abs_error"]["moving in s"] > 0.0 and "still_gate" not in plain
-    # "moving in s" also holds pixels of the oldest frame that moved before it, still in the stack.
-    assert gated["mean_abs_error"]["moving in s"] < plain["mean_abs_error"]["moving in s"] / 2
-    assert 0.0 < gated["mean_abs_error"]["the rest"] < plain["mean_abs_error"]["the rest"]
-    assert gated["still_gate"] is True
-    assert "behind the still gate" in capsys.readouterr().out
-    data["evaluate"]["still_gate"] = True  # as a -still preset sets it: checked as evaluate plays it
-    (tmp_path / "params.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
-    g_t_check.main([*common, "--out", str(tmp_path / "own.json")])
-    assert json.loads((tmp_path / "own.json").read_text()) == gated
-    gif = movie.write_movie(parse(Params, data, "params.yaml: "), tmp_path / "q.pt", tmp_path / "g.pt",
-                            tmp_path / "m.gif", steps=4, still_gate=True)
-    assert gif.stat().st_size > 0
